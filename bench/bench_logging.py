@@ -13,7 +13,12 @@ Benchmarks and their ``extra_info`` (throughputs end in ``_per_s``):
   compression, writing, rename), ``mb_written_per_s``, ``bytes_per_robot_step``, and
   ``logging_time_ratio`` = time with logging / time of the same sweep without trace or poses
   (``robot_steps_per_s_unlogged``), both measured in this session.
-- ``test_ingest_trace``: the whole trace table collected into polars, ``rows_per_s``.
+- ``test_ingest_trace``: the whole trace table collected into polars, ``rows_per_s`` (by the
+  benchmark clock: CPU seconds of all threads unless ``--wall-time``) and ``rows_per_s_wall``;
+  beside it, measured in the same session, ``zstd_ceiling_rows_per_s``: the trace chunks read
+  and decompressed on one thread per core into buffers that are kept, as a table held in memory
+  needs, and nothing else (no MCAP record parsing, no protobuf, no polars) — the least work any
+  reader of these zstd chunks does; ``ingest_to_ceiling`` = ingest wall time / ceiling time.
 - ``test_aggregate``: :func:`wpsim.analysis.turn_table` and :func:`~wpsim.analysis.scenario_table`
   on the file (reading included), ``rows_per_s`` of trace rows aggregated.
 
@@ -26,6 +31,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import polars as pl
@@ -33,6 +39,8 @@ import pytest
 
 from wpsim import analysis
 from wpsim.logs import open_log
+from wpsim.logs.mcapio import read_chunk
+from wpsim.logs.reader import _WORKERS, _chunks_with
 from wpsim.sweep import SweepConfig, run_sweep
 
 #: Robot-steps of the timed sweep.
@@ -129,7 +137,14 @@ def test_ingest_trace(benchmark, logged_sweep: dict[str, object]) -> None:
         holder.clear()
         holder.append(log.trace().collect())
 
-    benchmark.pedantic(ingest, rounds=3 if not benchmark.disabled else 1, iterations=1)
+    walls: list[float] = []
+
+    def timed_ingest() -> None:
+        t0 = time.perf_counter()
+        ingest()
+        walls.append(time.perf_counter() - t0)
+
+    benchmark.pedantic(timed_ingest, rounds=3 if not benchmark.disabled else 1, iterations=1)
     df = holder[0]
     result = logged_sweep["result"]
     assert df.height == result.robot_steps  # type: ignore[attr-defined]
@@ -137,9 +152,18 @@ def test_ingest_trace(benchmark, logged_sweep: dict[str, object]) -> None:
     steps = log.runs["steps"].sum() + log.n_runs
     assert df.height == steps
     seconds = benchmark.stats.stats.min if not benchmark.disabled else _once(ingest)
-    benchmark.extra_info["rows"] = df.height
-    benchmark.extra_info["rows_per_s"] = df.height / seconds
-    benchmark.extra_info["mb_decoded_per_s"] = df.estimated_size() / 1e6 / seconds
+    table_bytes = df.estimated_size()
+    holder.clear()
+    del df
+    ceiling = min(_decompress_all(log) for _ in range(1 if benchmark.disabled else 3))
+    rows = result.robot_steps  # type: ignore[attr-defined]
+    info = benchmark.extra_info
+    info["rows"] = rows
+    info["rows_per_s"] = rows / seconds
+    info["rows_per_s_wall"] = rows / min(walls)
+    info["mb_decoded_per_s"] = table_bytes / 1e6 / min(walls)
+    info["zstd_ceiling_rows_per_s"] = rows / ceiling
+    info["ingest_to_ceiling"] = min(walls) / ceiling
 
 
 def test_aggregate(benchmark, logged_sweep: dict[str, object]) -> None:
@@ -163,6 +187,23 @@ def test_aggregate(benchmark, logged_sweep: dict[str, object]) -> None:
     seconds = benchmark.stats.stats.min if not benchmark.disabled else _once(aggregate)
     benchmark.extra_info["aggregation_seconds"] = seconds
     benchmark.extra_info["rows_per_s"] = result.robot_steps / seconds  # type: ignore[attr-defined]
+
+
+def _decompress_all(log: object) -> float:
+    """Wall seconds to read and decompress every trace chunk of ``log`` on one thread per core
+    (as many as the reader uses), keeping every decompressed chunk until all are done."""
+    mf, channel = log._mcap, log._trace_channel  # type: ignore[attr-defined]
+    chunks = _chunks_with(mf, {channel})
+    fd = os.open(mf.path, os.O_RDONLY)
+    try:
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(_WORKERS) as pool:
+            kept = list(pool.map(lambda c: read_chunk(fd, mf.path, c), chunks))
+        seconds = time.perf_counter() - t0
+    finally:
+        os.close(fd)
+    assert sum(map(len, kept)) == sum(c.uncompressed_size for c in chunks)
+    return seconds
 
 
 def _once(fn: object) -> float:

@@ -826,55 +826,14 @@ def _scan(f: io.BufferedReader, path: str, size: int) -> McapFile:
 # --------------------------------------------------------------------------- chunks
 
 
-_READ_BUFFERS = threading.local()
-
-
-def open_direct(path: str) -> int | None:
-    """A read descriptor with ``O_DIRECT`` (bypassing the page cache), or None if unavailable."""
-    if not _O_DIRECT:
-        return None
-    try:
-        return os.open(path, os.O_RDONLY | _O_DIRECT)
-    except OSError:
-        return None
-
-
-def _read_direct(fd: int, offset: int, size: int) -> memoryview | None:
-    """``size`` bytes at ``offset`` read with O_DIRECT into a per-thread aligned buffer (valid
-    until this thread's next read), or None if the read fails."""
-    start = offset - offset % BLOCK
-    end = -(-(offset + size) // BLOCK) * BLOCK
-    buf = getattr(_READ_BUFFERS, "buf", None)
-    if buf is None or len(buf) < end - start:
-        if buf is not None:
-            buf.close()
-        buf = _aligned(max(end - start, 16 << 20))
-        _READ_BUFFERS.buf = buf
-    view = memoryview(buf)[: end - start]
-    try:
-        got = os.preadv(fd, [view], start)
-    except OSError:
-        view.release()
-        return None
-    if got < offset - start + size:
-        view.release()
-        return None
-    return view[offset - start : offset - start + size]
-
-
-def read_chunk(fd: int, path: str, chunk: ChunkRef, direct: int | None = None) -> bytes:
-    """The decompressed records of ``chunk`` (``fd`` an open descriptor of the file; ``direct``
-    one opened by :func:`open_direct`, used when given).
+def read_chunk(fd: int, path: str, chunk: ChunkRef) -> bytes:
+    """The decompressed records of ``chunk`` (``fd`` an open descriptor of the file).
 
     Thread-safe (positional reads); zstd releases the GIL, so chunks decompress in parallel.
     """
-    data: bytes | memoryview | None = None
-    if direct is not None:
-        data = _read_direct(direct, chunk.data_offset, chunk.compressed_size)
-    if data is None:
-        data = os.pread(fd, chunk.compressed_size, chunk.data_offset)
-        if len(data) != chunk.compressed_size:
-            raise LogError(f"{path}: truncated: the chunk at byte {chunk.offset} is cut short")
+    data = os.pread(fd, chunk.compressed_size, chunk.data_offset)
+    if len(data) != chunk.compressed_size:
+        raise LogError(f"{path}: truncated: the chunk at byte {chunk.offset} is cut short")
     if chunk.compression == "zstd":
         try:
             out = zstandard.ZstdDecompressor().decompress(
