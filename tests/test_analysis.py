@@ -214,6 +214,52 @@ def test_segments_are_averaged_per_run_first(tmp_path: Path) -> None:
     assert row["mean_cross_track"] == pytest.approx(2.0)  # not the pooled 10/4 = 2.5
 
 
+def test_angular_effort_and_gain_sets_by_hand(tmp_path: Path) -> None:
+    """Σ|Δω| per turn segment (the step into a segment counts for it), and a controller's gain
+    sets are separate groups.
+
+    Both runs: one 90° turn; waypoint 1,1,2,2; ω 0, 0.5, 0.2, 0.2.
+    Turn segment (waypoint 2): |0.2 − 0.5| + |0.2 − 0.2| = 0.3 rad/s; first leg |0.5 − 0| = 0.5.
+    Run 0 has gain set "default", run 1 "tuned" (and ω doubled: 0.6 per segment).
+    """
+    path = str(tmp_path / "effort.mcap")
+    wp = [[0, 0], [100, 0], [100, 100]]
+    infos = [
+        run_info(0, 0, 0, wp, gain_set="default"),
+        run_info(1, 0, 1, wp, gain_set="tuned", gains=[3.0, 4.0]),
+    ]
+    vals = {
+        "waypoint": [[1, 1], [1, 1], [2, 2], [2, 2]],
+        "omega": [[0.0, 0.0], [0.5, 1.0], [0.2, 0.4], [0.2, 0.4]],
+        "v": [[40, 40]] * 4,
+    }
+    met = _metrics(
+        steps=[3, 3],
+        arrived=[True, True],
+        timed_out=[False, False],
+        time_to_goal=[0.03, 0.03],
+        angular_effort=[0.8, 1.6],
+    )
+    write_hand_log(path, [(infos, _records([[0, 1]] * 4, vals), met, 0.01)])
+    log = open_log(path)
+    assert log.runs["gain_set"].to_list() == ["default", "tuned"]
+    table = analysis.turn_table(log.runs, log.trace())
+    got = {r["gain_set"]: r for r in table.iter_rows(named=True)}
+    assert set(got) == {"default", "tuned"}
+    assert got["default"]["n_runs"] == got["tuned"]["n_runs"] == 1
+    assert got["default"]["angular_effort"] == pytest.approx(0.3)
+    assert got["tuned"]["angular_effort"] == pytest.approx(0.6)
+    # the segments plus the first leg add up to the run's Σ|Δω| (recomputed = logged)
+    again = analysis.recompute_metrics(log.runs, log.trace())
+    assert again["angular_effort"].to_list() == pytest.approx([0.8, 1.6])
+    scen = analysis.scenario_table(log.runs)
+    assert scen["gain_set"].to_list() == ["default", "tuned"]
+    assert scen["angular_effort"].to_list() == pytest.approx([0.8, 1.6])
+    bins, _ = analysis.report_turn_bins(log.runs)
+    effort = bins.filter(pl.col("metric") == "angular_effort")
+    assert effort["gain_set"].to_list() == ["default", "tuned"]
+
+
 def test_scenario_table_by_hand(hand_log: str) -> None:
     log = open_log(hand_log)
     table = analysis.scenario_table(log.runs)
@@ -255,7 +301,7 @@ def test_aggregate_cli_writes_and_prints_the_tables(
     scen = pl.read_parquet(out / "hand.scenarios.parquet")
     assert scen["n_runs"].to_list() == [2, 1]
     md = (out / "hand.md").read_text()
-    assert "| controller | turn_lo |" in md
+    assert "| controller | gain_set | turn_lo |" in md
     assert "active waypoint k+1" in md
 
 

@@ -67,7 +67,7 @@ def test_flags_override_the_file(tmp_path: Path) -> None:
     assert config.controllers == ("new",)
     assert config.dts == (0.005, 0.01)
     assert out == "x.mcap"
-    assert config.gain_sets("new") == ((1.51, 45.84),)  # from the file
+    assert config.gain_sets("new") == (("default", (1.51, 45.84)),)  # from the file
     assert len(config.runs()) == 3 * 2
 
 

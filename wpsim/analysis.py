@@ -17,9 +17,15 @@ Definitions (all numbers come from the logs of :mod:`wpsim.logs`):
   95 % Student-t interval over runs (mean ± t_{0.975, n−1}·s/√n; none for n = 1).
 - **max and p95 of |T|**: over all samples of the group's segments (pooled; p95 by linear
   interpolation). No interval.
+- **Angular effort per run-segment**: Σ|ω_i − ω_{i−1}| over the segment's samples (rad/s; the
+  difference to the sample before, so a run's segments and first leg add up to its logged
+  ``angular_effort``); averaged per run and group like eq. 12.
 - **Arrival rate**: the share of the group's runs that reached their last waypoint, with a 95 %
   Wilson score interval. **Time to goal**: mean over the group's arrived runs (whole run, s),
   with a t-interval.
+- **Groups** are (controller, gain set): ``gain_set`` is ``default``, ``tuned`` or ``custom``
+  (:attr:`wpsim.sweep.RunSpec.gain_set`), so a controller's default and tuned gains are
+  compared side by side, never pooled.
 
 :func:`turn_table` builds the per-turn table from runs and trace; :func:`scenario_table` the
 whole-run table (eq. 12 and 13 as logged per run) per controller and scenario;
@@ -32,7 +38,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import polars as pl
@@ -202,7 +208,7 @@ def _turn_bins(width: float) -> pl.Expr:
 def segments(runs: pl.DataFrame, *, bin_width: float = BIN_WIDTH) -> pl.LazyFrame:
     """One row per (run, interior waypoint k) of the complete runs: ``source``, ``run``, ``k``
     (Int64), ``turn_deg`` (|turn angle|, degrees), ``turn_lo``/``turn_hi`` (bin, degrees),
-    ``controller``, ``v_ref``."""
+    ``controller``, ``gain_set``, ``v_ref``."""
     if not (0 < bin_width <= 180):
         raise ValueError(f"bin width must be in (0, 180] degrees, got {bin_width}")
     lf = runs.lazy()
@@ -210,7 +216,7 @@ def segments(runs: pl.DataFrame, *, bin_width: float = BIN_WIDTH) -> pl.LazyFram
         lf = lf.with_columns(pl.lit(0, dtype=pl.UInt32).alias("source"))
     return (
         lf.filter(pl.col("complete"))
-        .select("source", "run", "controller", "v_ref", "turn_angles")
+        .select("source", "run", "controller", "gain_set", "v_ref", "turn_angles")
         .with_columns(
             pl.int_ranges(1, pl.col("turn_angles").list.len() + 1, dtype=pl.Int64).alias("k")
         )
@@ -223,58 +229,179 @@ def segments(runs: pl.DataFrame, *, bin_width: float = BIN_WIDTH) -> pl.LazyFram
     )
 
 
-def segment_steps(
-    runs: pl.DataFrame, trace: pl.LazyFrame, *, bin_width: float = BIN_WIDTH
-) -> pl.LazyFrame:
-    """Trace samples that belong to a turn (module docstring), one row each: ``source``,
-    ``run``, ``k``, ``controller``, ``turn_lo``, ``turn_hi``, ``abs_t`` = |T| (mm) and
-    ``abs_dv`` = |v − v_r| (mm/s)."""
-    if "source" not in trace.collect_schema().names():
-        trace = trace.with_columns(pl.lit(0, dtype=pl.UInt32).alias("source"))
-    steps = trace.select(
-        "source",
-        "run",
-        (pl.col("waypoint").cast(pl.Int64) - 1).alias("k"),  # active waypoint k+1: turn k
-        pl.col("cross_track").abs().alias("abs_t"),
-        "v",
+def _with_source(lf: pl.LazyFrame) -> pl.LazyFrame:
+    if "source" in lf.collect_schema().names():
+        return lf
+    return lf.with_columns(pl.lit(0, dtype=pl.UInt32).alias("source"))
+
+
+#: Trace rows per batch of the one-pass scan of :func:`waypoint_segments` (~40 MB of columns).
+SCAN_BATCH_ROWS = 1 << 20
+
+
+def _trace_batches(trace: pl.LazyFrame) -> Iterator[pl.DataFrame]:
+    """The trace in logged order, in batches of about :data:`SCAN_BATCH_ROWS` rows (the whole
+    frame at once on polars releases without ``LazyFrame.collect_batches``)."""
+    if hasattr(trace, "collect_batches"):
+        yield from trace.collect_batches(chunk_size=SCAN_BATCH_ROWS, maintain_order=True)
+    else:  # pragma: no cover - older polars
+        yield trace.collect()
+
+
+def waypoint_segments(
+    runs: pl.DataFrame, trace: pl.LazyFrame, *, pool: pl.DataFrame | None = None
+) -> tuple[pl.DataFrame, pl.DataFrame | None]:
+    """Per run and active-waypoint stretch of the trace, from one pass over it in batches (so
+    memory stays small however long the trace is); complete runs only.
+
+    Returns ``(stretches, pooled)``. ``stretches`` has one row per (``source``, ``run``,
+    ``k``), k = active waypoint − 1 (the turn at waypoint k; 0 is the first leg): ``samples``,
+    ``sum_t`` = Σ|T| (mm), ``sum_dv`` = Σ|v − v_r| (mm/s), ``max_t`` = max |T| (mm) and
+    ``effort`` = Σ|ω_i − ω_{i−1}| over the stretch's samples, the first one's difference taken
+    to the sample before it (rad/s; 0 for a run's first sample), so that a run's stretches add
+    up to its logged ``angular_effort``. With ``pool`` (columns ``source``, ``run``, ``k``,
+    ``group`` UInt32), ``pooled`` holds ``group`` and ``abs_t`` (|T|, mm) of every sample of
+    those stretches, for pooled quantiles.
+
+    Raises:
+        ValueError: a run's samples are not consecutive steps in logged order (a trace that
+            was not written by wpsim sweep, or rows dropped).
+    """
+    keys = ["source", "run"]
+    info = (
+        _with_source(runs.lazy())
+        .filter(pl.col("complete"))
+        .select(*keys, pl.col("v_ref").cast(pl.Float64))
+        .collect()
     )
-    return (
-        steps.join(segments(runs, bin_width=bin_width), on=["source", "run", "k"], how="inner")
-        .with_columns((pl.col("v") - pl.col("v_ref")).abs().alias("abs_dv"))
-        .drop("v", "v_ref")
+    columns = ("source", "run", "step", "waypoint", "cross_track", "v", "omega")
+    carry = pl.DataFrame(
+        schema={
+            "source": pl.UInt32,
+            "run": pl.UInt32,
+            "_last_step": pl.Int64,
+            "_last_w": pl.Float64,
+        }
     )
+    parts: list[pl.DataFrame] = []
+    pooled: list[pl.DataFrame] = []
+    for batch in _trace_batches(_with_source(trace).select(columns)):
+        df = (
+            batch.join(info, on=keys, how="inner")
+            .sort(*keys, "step")
+            .with_columns(pl.col("step").cast(pl.Int64))
+            .join(carry, on=keys, how="left")
+        )
+        first = ~(
+            (pl.col("source") == pl.col("source").shift(1))
+            & (pl.col("run") == pl.col("run").shift(1))
+        ).fill_null(False)
+        df = df.with_columns(
+            pl.when(first).then(pl.col("_last_w")).otherwise(pl.col("omega").shift(1)).alias("_pw"),
+            pl.when(first)
+            .then(pl.col("_last_step"))
+            .otherwise(pl.col("step").shift(1))
+            .alias("_ps"),
+        )
+        bad = df.filter(
+            pl.when(pl.col("_ps").is_null())
+            .then(pl.col("step") != 0)
+            .otherwise(pl.col("step") != pl.col("_ps") + 1)
+        )
+        if bad.height:
+            r = bad.row(0, named=True)
+            raise ValueError(
+                f"trace of run {r['run']} (log {r['source']}): step {r['step']} does not follow "
+                f"step {r['_ps']}; the per-turn tables need every step of a run, in logged order"
+            )
+        df = df.with_columns(
+            (pl.col("waypoint").cast(pl.Int64) - 1).alias("k"),
+            pl.col("cross_track").abs().alias("abs_t"),
+            (pl.col("omega") - pl.col("_pw")).abs().fill_null(0.0).alias("_dw"),
+        )
+        parts.append(
+            df.group_by(*keys, "k").agg(
+                pl.len().alias("samples"),
+                pl.col("abs_t").sum().alias("sum_t"),
+                (pl.col("v") - pl.col("v_ref")).abs().sum().alias("sum_dv"),
+                pl.col("abs_t").max().alias("max_t"),
+                pl.col("_dw").sum().alias("effort"),
+            )
+        )
+        if pool is not None:
+            pooled.append(df.join(pool, on=[*keys, "k"], how="inner").select("group", "abs_t"))
+        last = df.group_by(keys).agg(
+            pl.col("step").last().alias("_last_step"), pl.col("omega").last().alias("_last_w")
+        )
+        carry = pl.concat([carry, last]).unique(subset=keys, keep="last", maintain_order=True)
+    schema = {"source": pl.UInt32, "run": pl.UInt32, "k": pl.Int64, "samples": pl.UInt32}
+    schema |= {c: pl.Float64 for c in ("sum_t", "sum_dv", "max_t", "effort")}
+    stretches = (
+        pl.concat(parts)
+        .group_by(*keys, "k")
+        .agg(
+            pl.col("samples").sum(),
+            pl.col("sum_t").sum(),
+            pl.col("sum_dv").sum(),
+            pl.col("max_t").max(),
+            pl.col("effort").sum(),
+        )
+        .sort(*keys, "k")
+        if parts
+        else pl.DataFrame(schema=schema)
+    )
+    if pool is None:
+        return stretches, None
+    values = (
+        pl.concat(pooled)
+        if pooled
+        else pl.DataFrame(schema={"group": pl.UInt32, "abs_t": pl.Float64})
+    )
+    return stretches, values
 
 
 def turn_table(
     runs: pl.DataFrame, trace: pl.LazyFrame, *, bin_width: float = BIN_WIDTH
 ) -> pl.DataFrame:
-    """Per controller and turn bin (module docstring for the definitions).
+    """Per controller, gain set and turn bin (module docstring for the definitions).
 
-    Columns: ``controller``; ``turn_lo``, ``turn_hi`` (deg); ``n_runs``, ``n_segments``,
-    ``n_samples``; ``mean_cross_track`` (mm, eq. 12 per segment) and
-    ``mean_velocity_error`` (mm/s, eq. 13 per segment), each with ``_ci_low``/``_ci_high``;
+    Columns: ``controller``, ``gain_set``; ``turn_lo``, ``turn_hi`` (deg); ``n_runs``,
+    ``n_segments``, ``n_samples``; ``mean_cross_track`` (mm, eq. 12 per segment),
+    ``mean_velocity_error`` (mm/s, eq. 13 per segment) and ``angular_effort`` (rad/s, Σ|Δω| per
+    segment), each with ``_ci_low``/``_ci_high``;
     ``max_abs_cross_track``, ``p95_abs_cross_track`` (mm); ``n_arrived``, ``arrival_rate``,
     ``arrival_ci_low``/``_high``; ``time_to_goal`` (s, arrived runs) with its interval.
-    Sorted by controller and bin.
+    Sorted by controller, gain set and bin.
+
+    The trace is read once, in batches (:func:`waypoint_segments`), so memory stays at about
+    12 bytes per sample of a turn (for the pooled p95) plus small per-run tables.
     """
-    steps = segment_steps(runs, trace, bin_width=bin_width)
-    keys = ["controller", "turn_lo", "turn_hi"]
-    per_segment = steps.group_by("source", "run", "k", *keys).agg(
-        pl.len().alias("samples"),
-        pl.col("abs_t").mean().alias("seg_t"),
-        pl.col("abs_dv").mean().alias("seg_dv"),
+    keys = ["controller", "gain_set", "turn_lo", "turn_hi"]
+    seg = (
+        segments(runs, bin_width=bin_width)
+        .select("source", "run", "k", *keys)
+        .collect()
+        .with_columns(pl.struct(keys).rank("dense").cast(pl.UInt32).alias("group"))
     )
-    outcome = runs.lazy()
-    if "source" not in runs.columns:
-        outcome = outcome.with_columns(pl.lit(0, dtype=pl.UInt32).alias("source"))
-    outcome = outcome.select("source", "run", "arrived", "time_to_goal")
+    stretches, values = waypoint_segments(
+        runs, trace, pool=seg.select("source", "run", "k", "group")
+    )
+    per_segment = stretches.join(seg, on=["source", "run", "k"], how="inner").with_columns(
+        (pl.col("sum_t") / pl.col("samples")).alias("seg_t"),
+        (pl.col("sum_dv") / pl.col("samples")).alias("seg_dv"),
+        pl.col("effort").alias("seg_effort"),
+    )
+    outcome = _with_source(runs.lazy()).select("source", "run", "arrived", "time_to_goal")
     per_run = (
-        per_segment.group_by("source", "run", *keys)
+        per_segment.lazy()
+        .group_by("source", "run", *keys)
         .agg(
             pl.len().alias("segments"),
             pl.col("samples").sum().alias("samples"),
             pl.col("seg_t").mean().alias("run_t"),
             pl.col("seg_dv").mean().alias("run_dv"),
+            pl.col("seg_effort").mean().alias("run_effort"),
+            pl.col("max_t").max().alias("max_t"),
         )
         .join(outcome, on=["source", "run"], how="left")
     )
@@ -286,16 +413,20 @@ def turn_table(
         pl.col("run_t").std().alias("mean_cross_track_sd"),
         pl.col("run_dv").mean().alias("mean_velocity_error"),
         pl.col("run_dv").std().alias("mean_velocity_error_sd"),
+        pl.col("run_effort").mean().alias("angular_effort"),
+        pl.col("run_effort").std().alias("angular_effort_sd"),
         pl.col("arrived").sum().cast(pl.UInt32).alias("n_arrived"),
         pl.col("time_to_goal").mean().alias("time_to_goal"),
         pl.col("time_to_goal").std().alias("time_to_goal_sd"),
+        pl.col("max_t").max().alias("max_abs_cross_track"),
     )
-    pooled = steps.group_by(keys).agg(
-        pl.col("abs_t").max().alias("max_abs_cross_track"),
-        pl.col("abs_t").quantile(0.95, interpolation="linear").alias("p95_abs_cross_track"),
+    p95 = (
+        values.group_by("group")  # type: ignore[union-attr]
+        .agg(pl.col("abs_t").quantile(0.95, interpolation="linear").alias("p95_abs_cross_track"))
+        .join(seg.select(*keys, "group").unique(), on="group", how="inner")
+        .drop("group")
     )
-    df = pl.collect_all([groups, pooled])
-    table = df[0].join(df[1], on=keys, how="left")
+    table = groups.collect().join(p95, on=keys, how="left")
     table = table.with_columns(
         (pl.col("n_arrived").cast(pl.Float64) / pl.col("n_runs")).alias("arrival_rate"),
         _wilson(pl.col("n_arrived"), pl.col("n_runs"), "low").alias("arrival_ci_low"),
@@ -306,6 +437,7 @@ def turn_table(
         [
             ("mean_cross_track", "n_runs"),
             ("mean_velocity_error", "n_runs"),
+            ("angular_effort", "n_runs"),
             ("time_to_goal", "n_arrived"),
         ],
     )
@@ -315,6 +447,7 @@ def turn_table(
 #: Column order of :func:`turn_table`.
 TURN_COLUMNS: tuple[str, ...] = (
     "controller",
+    "gain_set",
     "turn_lo",
     "turn_hi",
     "n_runs",
@@ -326,6 +459,9 @@ TURN_COLUMNS: tuple[str, ...] = (
     "mean_velocity_error",
     "mean_velocity_error_ci_low",
     "mean_velocity_error_ci_high",
+    "angular_effort",
+    "angular_effort_ci_low",
+    "angular_effort_ci_high",
     "max_abs_cross_track",
     "p95_abs_cross_track",
     "n_arrived",
@@ -340,6 +476,7 @@ TURN_COLUMNS: tuple[str, ...] = (
 #: Column order of :func:`scenario_table`.
 SCENARIO_COLUMNS: tuple[str, ...] = (
     "controller",
+    "gain_set",
     "scenario",
     "n_runs",
     "mean_cross_track",
@@ -348,7 +485,13 @@ SCENARIO_COLUMNS: tuple[str, ...] = (
     "mean_velocity_error",
     "mean_velocity_error_ci_low",
     "mean_velocity_error_ci_high",
+    "mean_max_cross_track",
+    "mean_max_cross_track_ci_low",
+    "mean_max_cross_track_ci_high",
     "max_cross_track",
+    "angular_effort",
+    "angular_effort_ci_low",
+    "angular_effort_ci_high",
     "n_arrived",
     "arrival_rate",
     "arrival_ci_low",
@@ -360,11 +503,12 @@ SCENARIO_COLUMNS: tuple[str, ...] = (
 
 
 def scenario_table(runs: pl.DataFrame) -> pl.DataFrame:
-    """Per controller and scenario, from the per-run metrics as logged: the mean over runs of
-    eq. 12 (``mean_cross_track``, mm) and eq. 13 (``mean_velocity_error``, mm/s) with t-intervals,
-    the largest ``max_cross_track`` (mm), arrival rate (Wilson) and mean time to goal of the
-    arrived runs (s, t-interval). For the paper's sweep this is Table III."""
-    keys = ["controller", "scenario"]
+    """Per controller, gain set and scenario, from the per-run metrics as logged: the mean over
+    runs of eq. 12 (``mean_cross_track``, mm), eq. 13 (``mean_velocity_error``, mm/s), a run's
+    max |T| (``mean_max_cross_track``, mm) and ``angular_effort`` (Σ|Δω| over a run, rad/s), each
+    with a t-interval; the largest ``max_cross_track`` (mm); arrival rate (Wilson) and mean time
+    to goal of the arrived runs (s, t-interval). For the paper's sweep this is Table III."""
+    keys = ["controller", "gain_set", "scenario"]
     grouped = (
         runs.lazy()
         .filter(pl.col("complete"))
@@ -375,7 +519,11 @@ def scenario_table(runs: pl.DataFrame) -> pl.DataFrame:
             pl.col("mean_cross_track").std().alias("mean_cross_track_sd"),
             pl.col("mean_velocity_error").mean().alias("mean_velocity_error"),
             pl.col("mean_velocity_error").std().alias("mean_velocity_error_sd"),
+            pl.col("max_cross_track").mean().alias("mean_max_cross_track"),
+            pl.col("max_cross_track").std().alias("mean_max_cross_track_sd"),
             pl.col("max_cross_track").max().alias("max_cross_track"),
+            pl.col("angular_effort").mean().alias("angular_effort"),
+            pl.col("angular_effort").std().alias("angular_effort_sd"),
             pl.col("arrived").sum().cast(pl.UInt32).alias("n_arrived"),
             pl.col("time_to_goal").mean().alias("time_to_goal"),
             pl.col("time_to_goal").std().alias("time_to_goal_sd"),
@@ -392,6 +540,8 @@ def scenario_table(runs: pl.DataFrame) -> pl.DataFrame:
         [
             ("mean_cross_track", "n_runs"),
             ("mean_velocity_error", "n_runs"),
+            ("mean_max_cross_track", "n_runs"),
+            ("angular_effort", "n_runs"),
             ("time_to_goal", "n_arrived"),
         ],
     )
@@ -453,8 +603,9 @@ def report_turn_bins(
 ) -> tuple[pl.DataFrame, str]:
     """Per-run metrics (as logged) binned by each run's sharpest turn, in long form.
 
-    Columns: ``controller``, ``metric`` (mean_cross_track mm, mean_velocity_error mm/s,
-    max_cross_track mm, time_to_goal s over arrived runs, arrival_rate), ``turn_lo``,
+    Columns: ``controller``, ``gain_set``, ``metric`` (mean_cross_track mm, mean_velocity_error
+    mm/s, max_cross_track mm, angular_effort rad/s, time_to_goal s over arrived runs,
+    arrival_rate), ``turn_lo``,
     ``turn_hi``, ``turn_deg`` (bin centre, degrees), ``n`` (runs), ``mean``, ``ci_low``,
     ``ci_high`` (t-interval over runs; Wilson for the arrival rate). Also returns a sentence
     saying how runs were binned. Runs without an interior waypoint are left out.
@@ -465,13 +616,20 @@ def report_turn_bins(
             "turn_deg"
         )
     ).with_columns(_turn_bins(bin_width))
-    metrics = ["mean_cross_track", "mean_velocity_error", "max_cross_track", "time_to_goal"]
+    metrics = [
+        "mean_cross_track",
+        "mean_velocity_error",
+        "max_cross_track",
+        "angular_effort",
+        "time_to_goal",
+    ]
+    index = ["controller", "gain_set", "turn_lo"]
     long = (
         sharp.lazy()
-        .select("controller", "turn_lo", *metrics, pl.col("arrived").cast(pl.Float64))
-        .unpivot(index=["controller", "turn_lo"], variable_name="metric", value_name="value")
+        .select(*index, *metrics, pl.col("arrived").cast(pl.Float64))
+        .unpivot(index=index, variable_name="metric", value_name="value")
         .drop_nulls("value")
-        .group_by("controller", "metric", "turn_lo")
+        .group_by("controller", "gain_set", "metric", "turn_lo")
         .agg(
             pl.len().cast(pl.UInt32).alias("n"),
             pl.col("value").sum().alias("_sum"),
@@ -496,6 +654,7 @@ def report_turn_bins(
         (pl.col("turn_lo") + bin_width / 2).alias("turn_deg"),
     ).select(
         "controller",
+        "gain_set",
         "metric",
         "turn_lo",
         "turn_hi",
@@ -509,7 +668,7 @@ def report_turn_bins(
         f"each run is binned by its sharpest turn, in {bin_width:g}° bins; intervals are 95 % "
         "Student-t intervals over runs (Wilson for the arrival rate)"
     )
-    return table.sort("controller", "metric", "turn_lo"), sentence
+    return table.sort("controller", "gain_set", "metric", "turn_lo"), sentence
 
 
 # --------------------------------------------------------------------------- output

@@ -55,6 +55,9 @@ class RunSpec:
         seed: generator seed of a random polyline, else None.
         dt: time step, s.
         heading_offset: start heading minus the first segment's heading, rad.
+        gain_set: where the gains come from: ``default`` (the controller's documented
+            defaults), ``tuned`` (point A of a tuning summary, :attr:`SweepConfig.tuned`) or
+            ``custom`` (listed in :attr:`SweepConfig.gains`).
     """
 
     run: int
@@ -65,6 +68,52 @@ class RunSpec:
     seed: int | None
     dt: float
     heading_offset: float
+    gain_set: str = "default"
+
+
+#: The gain-set labels of a run (:attr:`RunSpec.gain_set`).
+GAIN_SETS = ("default", "tuned", "custom")
+
+
+@dataclass(frozen=True, slots=True)
+class TunedGains:
+    """Point A of a tuning summary (``wpsim tune``'s JSON): ``controller``, ``gains`` in the
+    controller's order, and the ``source`` file."""
+
+    controller: str
+    gains: tuple[float, ...]
+    source: str
+
+
+def read_tuned(file: str) -> TunedGains:
+    """Point A of the tuning summary ``file`` (written by ``wpsim tune``).
+
+    Raises:
+        ValueError: the file is missing, not JSON, or not a tuning summary; the message names
+            the file and the field.
+    """
+    import json
+
+    if not os.path.isfile(file):
+        raise ValueError(f"tuned: file {file!r} does not exist (wpsim tune writes it)")
+    try:
+        with open(file, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"tuned: {file}: not a JSON tuning summary ({exc})") from None
+    try:
+        name = data["controller"]
+        names = data["gain_names"]
+        chosen = data["selected"]["gains"]
+        gains = tuple(float(chosen[n]) for n in names)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(
+            f"tuned: {file}: not a tuning summary of wpsim tune (needs controller, gain_names "
+            f"and selected.gains; problem with {exc})"
+        ) from None
+    if not isinstance(name, str) or not all(math.isfinite(g) for g in gains):
+        raise ValueError(f"tuned: {file}: point A has non-finite gains {list(gains)}")
+    return TunedGains(name, gains, file)
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,7 +125,10 @@ class SweepConfig:
         scenarios: scenario names (module docstring).
         waypoints: CSV files of waypoints (header ``x,y``, mm), each one more scenario.
         controllers: controller names or ``module:Class`` import paths.
-        gains: per controller, the gain sets to run (controllers not listed use their defaults).
+        gains: per controller, the gain sets to run (controllers not listed use their defaults);
+            labelled ``default`` when equal to the defaults, else ``custom``.
+        tuned: point A of tuning summaries, one per controller at most; each is run in addition
+            to the controller's other gain sets, labelled ``tuned``.
         seeds: seeds of the ``random`` scenario.
         spec: distribution of random polylines; spec_name is how it was chosen (for the log).
         leg: leg length of ``turn-<deg>`` scenarios, mm.
@@ -95,6 +147,7 @@ class SweepConfig:
     waypoints: tuple[str, ...] = ()
     controllers: tuple[str, ...] = ("standard", "new")
     gains: tuple[tuple[str, tuple[tuple[float, ...], ...]], ...] = ()
+    tuned: tuple[TunedGains, ...] = ()
     seeds: tuple[int, ...] = ()
     spec: RandomPolylineSpec = field(default=paths.SHARP)
     spec_name: str = "sharp"
@@ -156,6 +209,26 @@ class SweepConfig:
                     raise ValueError(f"gains: controller {name!r}: gains must be finite: {g}")
         if len(listed) != len(self.gains):
             raise ValueError("gains: a controller is listed twice")
+        tuned_for: dict[str, str] = {}
+        for t in self.tuned:
+            if t.controller not in self.controllers:
+                raise ValueError(
+                    f"tuned: {t.source} tunes controller {t.controller!r}, which is not in "
+                    f"controllers ({', '.join(self.controllers)})"
+                )
+            if t.controller in tuned_for:
+                raise ValueError(
+                    f"tuned: two tuning summaries for controller {t.controller!r}: "
+                    f"{tuned_for[t.controller]} and {t.source}"
+                )
+            tuned_for[t.controller] = t.source
+            ctrl = controllers.get(t.controller)
+            if len(t.gains) != len(ctrl.gain_names):
+                raise ValueError(
+                    f"tuned: {t.source}: controller {t.controller!r} takes "
+                    f"{len(ctrl.gain_names)} gains ({', '.join(ctrl.gain_names)}), the summary "
+                    f"has {len(t.gains)}"
+                )
         if not self.dts or any(not (math.isfinite(d) and d > 0) for d in self.dts):
             raise ValueError(f"dt must be one or more finite numbers > 0 s, got {self.dts}")
         if not self.heading_offsets or not all(math.isfinite(h) for h in self.heading_offsets):
@@ -205,21 +278,29 @@ class SweepConfig:
             out.append((stem, Polyline(p.waypoints, name=stem), None))
         return out
 
-    def gain_sets(self, controller: str) -> tuple[tuple[float, ...], ...]:
+    def gain_sets(self, controller: str) -> tuple[tuple[str, tuple[float, ...]], ...]:
+        """(label, gains) of every gain set of ``controller`` (labels: :data:`GAIN_SETS`): the
+        listed sets or else the defaults, then the tuned set if there is one."""
+        default = tuple(float(g) for g in controllers.get(controller).default_gains)
         listed = dict(self.gains)
-        if controller in listed:
-            return listed[controller]
-        return (tuple(float(g) for g in controllers.get(controller).default_gains),)
+        sets = [
+            ("default" if tuple(g) == default else "custom", tuple(g))
+            for g in listed.get(controller, (default,))
+        ]
+        sets += [("tuned", t.gains) for t in self.tuned if t.controller == controller]
+        return tuple(sets)
 
     def runs(self) -> list[RunSpec]:
         """Every run: for each path, controller, gain set, dt and heading offset, in order."""
         out: list[RunSpec] = []
         for scenario, poly, seed in self.polylines():
             for ctrl in self.controllers:
-                for g in self.gain_sets(ctrl):
+                for label, g in self.gain_sets(ctrl):
                     for dt in self.dts:
                         for off in self.heading_offsets:
-                            out.append(RunSpec(len(out), scenario, poly, ctrl, g, seed, dt, off))
+                            out.append(
+                                RunSpec(len(out), scenario, poly, ctrl, g, seed, dt, off, label)
+                            )
         return out
 
     def to_options(self) -> dict[str, object]:
@@ -234,6 +315,7 @@ class SweepConfig:
             "waypoints": list(self.waypoints),
             "controllers": list(self.controllers),
             "gains": {c: [list(g) for g in sets] for c, sets in self.gains},
+            "tuned": [t.source for t in self.tuned],
             "seeds": list(self.seeds),
             "spec": base,
             "leg": self.leg,
@@ -468,6 +550,7 @@ def _run_info(
         "controller": ctrl.name,
         "gain_names": list(ctrl.gain_names),
         "gains": list(r.gains),
+        "gain_set": r.gain_set,
         "has_seed": r.seed is not None,
         "seed": 0 if r.seed is None else r.seed,
         "waypoints_x": wp[:, 0],

@@ -45,6 +45,7 @@ def run_info(run: int, batch: int, lane: int, waypoints: np.ndarray, **extra: ob
         "controller": "new",
         "gain_names": ["k1", "k2"],
         "gains": [1.0, 2.0],
+        "gain_set": "custom",
         "has_seed": False,
         "seed": 0,
         "waypoints_x": poly.waypoints[:, 0],

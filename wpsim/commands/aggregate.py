@@ -6,8 +6,8 @@ Examples::
     wpsim aggregate data/runs/paper.mcap data/runs/random-sharp.mcap --out reports/tables
     wpsim aggregate data/runs/random-sharp.mcap.partial     # a sweep that was killed
 
-Two tables (definitions in :mod:`wpsim.analysis`): per controller and turn-angle bin, from the
-traces (``<stem>.turns.parquet``), and per controller and scenario, from the per-run metrics
+Two tables (definitions in :mod:`wpsim.analysis`): per controller, gain set and turn-angle bin, from the
+traces (``<stem>.turns.parquet``), and per controller, gain set and scenario, from the per-run metrics
 (``<stem>.scenarios.parquet``); both also in ``<stem>.md``. ``<stem>`` is the log's name without
 ``.mcap`` (``aggregate`` for several logs); the files go next to the first log, or to ``--out``.
 An unfinished log (``.partial``, or with ``--recover`` a truncated one) is read up to its last
@@ -91,53 +91,63 @@ def _arrival(df: pl.DataFrame) -> list[str]:
 def _turn_text(df: pl.DataFrame) -> str:
     rows = zip(
         df["controller"],
+        df["gain_set"],
         [f"{lo:g}-{hi:g}" for lo, hi in zip(df["turn_lo"], df["turn_hi"], strict=True)],
         [str(n) for n in df["n_runs"]],
         _ci(df, "mean_cross_track", ".3g"),
         _ci(df, "mean_velocity_error", ".3g"),
         [f"{v:.3g}" for v in df["max_abs_cross_track"]],
         [f"{v:.3g}" for v in df["p95_abs_cross_track"]],
+        _ci(df, "angular_effort", ".3g"),
         _arrival(df),
         _ci(df, "time_to_goal", ".4g"),
         strict=True,
     )
     header = [
         "controller",
+        "gains",
         "turn (deg)",
         "runs",
         "mean |T| mm [95% CI]",
         "mean |v-v_r| mm/s [95% CI]",
         "max |T|",
         "p95 |T|",
+        "sum |dω| rad/s [95% CI]",
         "arrived [Wilson]",
         "time to goal s [95% CI]",
     ]
-    return _common.text_table(header, [list(r) for r in rows], align="llr")
+    return _common.text_table(header, [list(r) for r in rows], align="lllr")
 
 
 def _scenario_text(df: pl.DataFrame) -> str:
     rows = zip(
         df["controller"],
+        df["gain_set"],
         df["scenario"],
         [str(n) for n in df["n_runs"]],
         _ci(df, "mean_cross_track", ".3g"),
         _ci(df, "mean_velocity_error", ".3g"),
+        _ci(df, "mean_max_cross_track", ".3g"),
         [f"{v:.3g}" for v in df["max_cross_track"]],
+        _ci(df, "angular_effort", ".3g"),
         _arrival(df),
         _ci(df, "time_to_goal", ".4g"),
         strict=True,
     )
     header = [
         "controller",
+        "gains",
         "scenario",
         "runs",
         "eq. 12 mm [95% CI]",
         "eq. 13 mm/s [95% CI]",
+        "run's max |T| mm [95% CI]",
         "max |T|",
+        "sum |dω| rad/s [95% CI]",
         "arrived [Wilson]",
         "time to goal s [95% CI]",
     ]
-    return _common.text_table(header, [list(r) for r in rows], align="llr")
+    return _common.text_table(header, [list(r) for r in rows], align="lllr")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -167,16 +177,18 @@ def run(args: argparse.Namespace) -> int:
         "",
         *[f"- {note}" for note in src.notes],
         "",
-        f"## Per controller and turn angle ({args.bin_width:g}° bins)",
+        f"## Per controller, gain set and turn angle ({args.bin_width:g}° bins)",
         "",
         "Steps with active waypoint k+1 belong to the turn at waypoint k; the first leg belongs "
-        "to no turn. Means of eq. 12/13 per run-segment, averaged per run, then over runs with "
-        "a 95 % t-interval; max and p95 of |T| over the pooled samples; arrival rate with a "
-        "Wilson interval; time to goal over arrived runs. Units mm, mm/s, s.",
+        "to no turn. Means of eq. 12/13 per run-segment and the angular effort Σ|Δω| per "
+        "run-segment, averaged per run, then over runs with a 95 % t-interval; max and p95 of "
+        "|T| over the pooled samples; arrival rate with a Wilson interval; time to goal over "
+        "arrived runs. Gain sets: default, tuned (wpsim sweep --tuned) or custom. Units mm, "
+        "mm/s, rad/s, s.",
         "",
         analysis.markdown(turns),
         "",
-        "## Per controller and scenario (per-run metrics as logged)",
+        "## Per controller, gain set and scenario (per-run metrics as logged)",
         "",
         analysis.markdown(scen),
         "",
@@ -184,9 +196,9 @@ def run(args: argparse.Namespace) -> int:
     with open(base + ".md", "w") as fh:
         fh.write("\n".join(md))
     print(f"{complete.height} complete runs from {len(args.files)} log(s)\n")
-    print(f"per controller and turn angle ({args.bin_width:g} degree bins):")
+    print(f"per controller, gain set and turn angle ({args.bin_width:g} degree bins):")
     print(_turn_text(turns) if turns.height else "(no turn segments)")
-    print("\nper controller and scenario (eq. 12, eq. 13 per run, as logged):")
+    print("\nper controller, gain set and scenario (metrics per run, as logged):")
     print(_scenario_text(scen))
     print(f"\nwrote {base}.turns.parquet, {base}.scenarios.parquet, {base}.md")
     return 0

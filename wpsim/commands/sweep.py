@@ -23,7 +23,7 @@ import shlex
 import sys
 import tomllib
 
-from wpsim import defaults
+from wpsim import controllers, defaults
 from wpsim.cli import UsageError
 from wpsim.commands import _common
 from wpsim.logs.mcapio import ZSTD_LEVEL
@@ -31,7 +31,7 @@ from wpsim.paths import RandomPolylineSpec
 from wpsim.progress import Progress
 from wpsim.robot import PRESETS
 from wpsim.sim import INTEGRATORS
-from wpsim.sweep import DEFAULT_BATCH_SIZE, RANDOM_SPECS, SweepConfig, run_sweep
+from wpsim.sweep import DEFAULT_BATCH_SIZE, RANDOM_SPECS, SweepConfig, read_tuned, run_sweep
 
 #: Flags that only make sense on the command line (not keys of a sweep file).
 _CLI_ONLY = ("config", "force", "progress")
@@ -176,7 +176,8 @@ def add_options(parser: argparse.ArgumentParser) -> None:
         type=_names,
         default=None,
         metavar="NAME[,NAME...]",
-        help="controllers: standard (eq. 6), new (eq. 8), module:Class (default standard,new)",
+        help="controllers: standard (eq. 6), new (eq. 8), switching, pure_pursuit, rpp, "
+        "stanley, module:Class, or 'all' (every built-in and entry point) (default standard,new)",
     )
     what.add_argument(
         "--gains",
@@ -186,6 +187,14 @@ def add_options(parser: argparse.ArgumentParser) -> None:
         metavar="CONTROLLER=G1,G2,...",
         help="a gain set of a controller; repeat for more sets (default: each "
         "controller's default gains, the paper's point A)",
+    )
+    what.add_argument(
+        "--tuned",
+        type=_names,
+        default=None,
+        metavar="SUMMARY.json[,...]",
+        help="tuning summaries written by `wpsim tune` (at most one per controller): each "
+        "controller is also run with its tuned gains (point A), labelled 'tuned' in the log",
     )
     what.add_argument(
         "--seeds",
@@ -313,7 +322,7 @@ def _convert(action: argparse.Action, value: object) -> object:
     if isinstance(value, bool | dict):
         raise TypeError(f"expected a {'list or ' if action.metavar else ''}value, got {value!r}")
     if isinstance(value, list):
-        if not value and action.dest in ("waypoints", "seeds"):
+        if not value and action.dest in ("waypoints", "seeds", "tuned"):
             return ()
         if any(isinstance(v, list | dict | bool) for v in value):
             raise TypeError(f"expected a list of plain values, got {value!r}")
@@ -367,13 +376,20 @@ def config_from(values: dict[str, object], *, default_name: str = "sweep") -> Sw
     gains: dict[str, list[tuple[float, ...]]] = {}
     for name, g in get("gains", []):  # type: ignore[attr-defined]
         gains.setdefault(name, []).append(g)
+    names = tuple(get("controllers", ("standard", "new")))  # type: ignore[arg-type]
+    if "all" in names:
+        if len(names) > 1:
+            raise UsageError("controllers: 'all' stands alone (it is every built-in controller)")
+        names = tuple(controllers.available())
     try:
+        tuned = tuple(read_tuned(f) for f in get("tuned", ()))  # type: ignore[attr-defined]
         return SweepConfig(
             name=str(get("name", default_name)),
             scenarios=scenarios,
             waypoints=tuple(get("waypoints", ())),  # type: ignore[arg-type]
-            controllers=tuple(get("controllers", ("standard", "new"))),  # type: ignore[arg-type]
+            controllers=names,
             gains=tuple((k, tuple(v)) for k, v in gains.items()),
+            tuned=tuned,
             seeds=tuple(get("seeds", ())),  # type: ignore[arg-type]
             spec=spec,
             spec_name=spec_name,
@@ -419,6 +435,14 @@ def _resolve(
     if args.controllers is not None and args.gains is None and values.get("gains"):
         # --controllers narrows the file's controllers: drop the file's gains of the others
         values["gains"] = [(c, g) for c, g in values["gains"] if c in args.controllers]  # type: ignore[attr-defined]
+    narrow = args.controllers is not None and "all" not in args.controllers
+    if narrow and args.tuned is None and values.get("tuned"):
+        # likewise the file's tuning summaries of the other controllers
+        try:
+            keep = [f for f in values["tuned"] if read_tuned(f).controller in args.controllers]  # type: ignore[attr-defined]
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        values["tuned"] = tuple(keep)
     config = config_from(values, default_name=default_name)
     out = str(values.get("out") or os.path.join("data", "runs", f"{config.name}.mcap"))
     return config, out, values

@@ -17,6 +17,8 @@ path                   String          polyline name
 controller             String          standard (eq. 6), new (eq. 8), or a plug-in's name
 gain_names             List(String)    the controller's gain names
 gains                  List(Float64)   gains, in gain_names order
+gain_set               String          default (the controller's defaults), tuned (point A of a
+                                       tuning summary, ``wpsim sweep --tuned``) or custom
 seed                   Int64           generator seed of a random polyline, null otherwise
 waypoints_x/_y         List(Float64)   waypoints, mm
 n_waypoints            UInt32          M
@@ -92,6 +94,7 @@ _RUN_INFO_COLUMNS: dict[str, pl.DataType] = {
     "controller": pl.String(),
     "gain_names": pl.List(pl.String()),
     "gains": pl.List(pl.Float64()),
+    "gain_set": pl.String(),
     "seed": pl.Int64(),
     "waypoints_x": pl.List(pl.Float64()),
     "waypoints_y": pl.List(pl.Float64()),

@@ -59,6 +59,7 @@ message RunInfo {
   double t_max = 20;              // time limit of this run, s
   string integrator = 21;
   double v_ref = 22;              // v_r, mm/s (eq. 13)
+  string gain_set = 23;           // default, tuned (point A of a tuning) or custom
 }
 
 // Per-run metrics as the simulator computed them (wpsim.metrics; eq. 12, 13). Every field is
