@@ -4,13 +4,14 @@ the runs it lists, the shipped sweep files, and the CLI's errors (one line, stat
 from __future__ import annotations
 
 import io
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from wpsim import paths
+from wpsim import controllers, paths
 from wpsim.cli import main
 from wpsim.commands.sweep import load_config
 from wpsim.logs import open_log
@@ -51,10 +52,11 @@ def test_random_sharp_sweep_file() -> None:
     seeds = {r.seed for r in runs}
     assert len(seeds) >= 1000
     assert None not in seeds
-    assert {r.controller for r in runs} == {"standard", "new"}
-    assert len(runs) == 2 * len(seeds)
+    assert {r.controller for r in runs} == set(controllers.BUILTIN)
+    assert {r.gain_set for r in runs} == {"default"}
+    assert len(runs) == len(controllers.BUILTIN) * len(seeds)
     sharp = math.radians(120)
-    for r in runs[:: 2 * 50]:
+    for r in runs[:: 6 * 50]:
         assert (np.abs(r.polyline.turn_angles) >= sharp).all()
 
 
@@ -180,6 +182,95 @@ def test_sweep_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     with pytest.raises(SystemExit) as info:
         main(["sweep", "--seeds", "9:3"])
     assert info.value.code == 2
+
+
+def _summary(path: Path, controller: str, gains: dict[str, float]) -> str:
+    """A tuning summary as `wpsim tune` writes it (the fields `wpsim sweep --tuned` reads)."""
+    path.write_text(
+        json.dumps(
+            {
+                "controller": controller,
+                "gain_names": list(gains),
+                "selected": {"index": 0, "gains": gains, "objectives": {}},
+            }
+        )
+    )
+    return str(path)
+
+
+def test_tuned_gains_run_beside_the_defaults(tmp_path: Path) -> None:
+    stanley = _summary(tmp_path / "s.json", "stanley", {"k_e": 2.0, "k_s": 3.0, "k_h": 4.0})
+    config, _, _ = load_config(
+        None,
+        ["--scenarios", "turn-135", "--controllers", "new,stanley", "--tuned", stanley],
+    )
+    assert config.gain_sets("stanley") == (("default", (1.0, 1.0, 3.0)), ("tuned", (2.0, 3.0, 4.0)))
+    assert config.gain_sets("new") == (("default", (1.51, 45.84)),)
+    assert [(r.controller, r.gain_set) for r in config.runs()] == [
+        ("new", "default"),
+        ("stanley", "default"),
+        ("stanley", "tuned"),
+    ]
+    # listed gains are "custom" unless they are the defaults
+    config, _, _ = load_config(
+        None, ["--scenarios", "turn-90", "--controllers", "new", "--gains", "new=1,2"]
+    )
+    assert config.gain_sets("new") == (("custom", (1.0, 2.0)),)
+    config, _, _ = load_config(
+        None,
+        [
+            *("--scenarios", "turn-90", "--controllers", "new", "--gains", "new=1,2"),
+            *("--gains", "new=1.51,45.84", "--gains", "new=3,4"),
+        ],
+    )
+    assert [label for label, _ in config.gain_sets("new")] == ["custom 1", "default", "custom 2"]
+    # --controllers narrows the file's tuning summaries too
+    toml = tmp_path / "t.toml"
+    toml.write_text(f'scenarios = ["turn-90"]\ncontrollers = "all"\ntuned = ["{stanley}"]\n')
+    config, _, _ = load_config(str(toml))
+    assert config.controllers == tuple(controllers.available())
+    assert [t.controller for t in config.tuned] == ["stanley"]
+    config, _, _ = load_config(str(toml), ["--controllers", "new"])
+    assert config.tuned == ()
+
+
+def test_tuned_summary_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    new = _summary(tmp_path / "n.json", "new", {"k1": 1.0, "k2": 2.0})
+    two = _summary(tmp_path / "n2.json", "new", {"k1": 3.0, "k2": 4.0})
+    short = _summary(tmp_path / "short.json", "new", {"k1": 1.0})
+    junk = tmp_path / "junk.json"
+    junk.write_text("{not json")
+    other = tmp_path / "other.json"
+    other.write_text('{"controller": "new"}')
+    base = ["sweep", "--scenarios", "turn-90", "--controllers", "new"]
+    _error(capsys, [*base, "--tuned", str(tmp_path / "none.json")], "none.json", "does not exist")
+    _error(capsys, [*base, "--tuned", str(junk)], "junk.json", "not a JSON tuning summary")
+    _error(capsys, [*base, "--tuned", str(other)], "other.json", "selected.gains")
+    _error(capsys, [*base, "--tuned", f"{new},{two}"], "two tuning summaries", "'new'")
+    _error(capsys, [*base, "--tuned", short], "short.json", "takes 2 gains")
+    _error(
+        capsys,
+        ["sweep", "--scenarios", "turn-90", "--controllers", "stanley", "--tuned", new],
+        "n.json tunes controller 'new'",
+        "not in controllers",
+    )
+    _error(capsys, [*base[:-1], "all,new"], "'all' stands alone")
+
+
+def test_tuned_sweep_logs_the_gain_set(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """wpsim tune, then wpsim sweep --tuned with its summary: the log labels both gain sets."""
+    args = ["--controller", "stanley", "--evaluations", "20", "--particles", "10"]
+    assert main(["tune", *args, "--turn-deg", "135", "--out", str(tmp_path)]) == 0
+    (summary,) = tmp_path.glob("tune-stanley*.json")
+    tuned = tuple(json.loads(summary.read_text())["selected"]["gains"].values())
+    out = tmp_path / "s.mcap"
+    sweep = ["sweep", "--scenarios", "turn-135", "--controllers", "stanley", "--no-trace"]
+    assert main([*sweep, "--tuned", str(summary), "--out", str(out)]) == 0
+    capsys.readouterr()
+    runs = open_log(out).runs
+    assert runs["gain_set"].to_list() == ["default", "tuned"]
+    assert tuple(runs["gains"][1]) == pytest.approx(tuned)
+    assert str(summary) in open_log(out).metadata["config_toml"]
 
 
 class _Tty(io.StringIO):

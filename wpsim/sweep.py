@@ -57,7 +57,8 @@ class RunSpec:
         heading_offset: start heading minus the first segment's heading, rad.
         gain_set: where the gains come from: ``default`` (the controller's documented
             defaults), ``tuned`` (point A of a tuning summary, :attr:`SweepConfig.tuned`) or
-            ``custom`` (listed in :attr:`SweepConfig.gains`).
+            ``custom`` (listed in :attr:`SweepConfig.gains`; ``custom 1``, ``custom 2``, … when
+            a controller has several). Tables group runs by controller and gain set.
     """
 
     run: int
@@ -69,10 +70,6 @@ class RunSpec:
     dt: float
     heading_offset: float
     gain_set: str = "default"
-
-
-#: The gain-set labels of a run (:attr:`RunSpec.gain_set`).
-GAIN_SETS = ("default", "tuned", "custom")
 
 
 @dataclass(frozen=True, slots=True)
@@ -279,14 +276,18 @@ class SweepConfig:
         return out
 
     def gain_sets(self, controller: str) -> tuple[tuple[str, tuple[float, ...]], ...]:
-        """(label, gains) of every gain set of ``controller`` (labels: :data:`GAIN_SETS`): the
-        listed sets or else the defaults, then the tuned set if there is one."""
+        """(label, gains) of every gain set of ``controller`` (labels as
+        :attr:`RunSpec.gain_set`): the listed sets or else the defaults, then the tuned set."""
         default = tuple(float(g) for g in controllers.get(controller).default_gains)
-        listed = dict(self.gains)
-        sets = [
-            ("default" if tuple(g) == default else "custom", tuple(g))
-            for g in listed.get(controller, (default,))
-        ]
+        listed = [tuple(g) for g in dict(self.gains).get(controller, (default,))]
+        n_custom = sum(g != default for g in listed)
+        sets, i = [], 0
+        for g in listed:
+            if g == default:
+                sets.append(("default", g))
+            else:
+                i += 1
+                sets.append(("custom" if n_custom == 1 else f"custom {i}", g))
         sets += [("tuned", t.gains) for t in self.tuned if t.controller == controller]
         return tuple(sets)
 

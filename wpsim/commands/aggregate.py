@@ -6,10 +6,11 @@ Examples::
     wpsim aggregate data/runs/paper.mcap data/runs/random-sharp.mcap --out reports/tables
     wpsim aggregate data/runs/random-sharp.mcap.partial     # a sweep that was killed
 
-Two tables (definitions in :mod:`wpsim.analysis`): per controller, gain set and turn-angle bin, from the
-traces (``<stem>.turns.parquet``), and per controller, gain set and scenario, from the per-run metrics
-(``<stem>.scenarios.parquet``); both also in ``<stem>.md``. ``<stem>`` is the log's name without
-``.mcap`` (``aggregate`` for several logs); the files go next to the first log, or to ``--out``.
+Two tables (definitions in :mod:`wpsim.analysis`): per controller, gain set and turn-angle bin,
+from the traces (``<stem>.turns.parquet``), and per controller, gain set and scenario, from the
+per-run metrics (``<stem>.scenarios.parquet``); both also in ``<stem>.md``. ``<stem>`` is the
+log's name without ``.mcap`` (``aggregate`` for several logs); the files go next to the first
+log, or to ``--out``.
 An unfinished log (``.partial``, or with ``--recover`` a truncated one) is read up to its last
 complete chunk; the command says how many complete runs it recovered and uses those.
 """
