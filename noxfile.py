@@ -146,14 +146,43 @@ RUNS = "data/runs"
 #: The paper sweep's start-heading offsets, rad: the nominal start and ±1e-12 … ±1e-9 (the
 #: paper's gains chatter, so a single run's eq. 12/13 move by percents under such offsets).
 PAPER_HEADING_OFFSETS = "0,1e-12,-1e-12,1e-11,-1e-11,1e-10,-1e-10,1e-9,-1e-9"
+#: The controllers of the peer comparison: every built-in (wpsim.controllers.BUILTIN).
+PEERS = ("standard", "new", "switching", "pure_pursuit", "rpp", "stanley")
+#: Where the peer tunings go, and how each controller is tuned for the comparison on random
+#: sharp-turn polylines: 8 training polylines from path seed 1000 (not the sweep's polylines,
+#: which are seeds 0-999), 2000 evaluations = 10 iterations of 200 particles, point A then
+#: re-measured on 64 held-out polylines.
+PEERS_DIR = f"{RUNS}/peers"
+PEER_TUNE_ARGS = (
+    "--scenario",
+    "random",
+    "--n-paths",
+    "8",
+    "--path-seed",
+    "1000",
+    "--evaluations",
+    "2000",
+    "--particles",
+    "200",
+    "--test-paths",
+    "64",
+    "--out",
+    PEERS_DIR,
+)
+
+
+def _peer_tune(controller: str, lane: int) -> tuple[str, int, tuple[str, ...]]:
+    return (
+        f"tune {controller} (peers)",
+        lane,
+        ("tune", "--controller", controller, *PEER_TUNE_ARGS),
+    )
+
+
 #: The steps of `nox -s reproduce`: (name, lane, arguments of `wpsim`). Steps of one lane run
-#: in order; the two lanes run side by side (the machine has 2 cores); the report runs last.
+#: in order; the two lanes run side by side (the machine has 2 cores), then REPRODUCE_FINAL
+#: (which needs every tuning), then the report. The lanes are balanced by measured times.
 REPRODUCE_STEPS: tuple[tuple[str, int, tuple[str, ...]], ...] = (
-    (
-        "random sweep",
-        0,
-        ("sweep", "data/sweeps/random-sharp.toml", "--out", f"{RUNS}/random-sharp.mcap", "--force"),
-    ),
     (
         "paper sweep",
         0,
@@ -166,6 +195,9 @@ REPRODUCE_STEPS: tuple[tuple[str, int, tuple[str, ...]], ...] = (
             "--force",
         ),
     ),
+    _peer_tune("rpp", 0),
+    _peer_tune("switching", 0),
+    _peer_tune("new", 0),
     ("tune new", 1, ("tune", "--controller", "new", "--out", RUNS)),
     ("tune standard", 1, ("tune", "--controller", "standard", "--out", RUNS)),
     (
@@ -187,6 +219,24 @@ REPRODUCE_STEPS: tuple[tuple[str, int, tuple[str, ...]], ...] = (
             "1",
             "--out",
             f"{RUNS}/robust",
+        ),
+    ),
+    _peer_tune("pure_pursuit", 1),
+    _peer_tune("stanley", 1),
+    _peer_tune("standard", 1),
+)
+#: After the lanes: the random sweep, every controller at its default and its tuned gains.
+REPRODUCE_FINAL: tuple[tuple[str, tuple[str, ...]], ...] = (
+    (
+        "random sweep",
+        (
+            "sweep",
+            "data/sweeps/random-sharp.toml",
+            "--tuned",
+            ",".join(f"{PEERS_DIR}/tune-{c}-seed0.json" for c in PEERS),
+            "--out",
+            f"{RUNS}/random-sharp.mcap",
+            "--force",
         ),
     ),
 )
@@ -225,7 +275,8 @@ def report(session: nox.Session) -> None:
 def reproduce(session: nox.Session) -> None:
     """The main job: the paper's sweeps and tunings, then the report (reports/paper/).
 
-    Runs REPRODUCE_STEPS (two lanes side by side), then `wpsim report`, and prints how long
+    Runs REPRODUCE_STEPS (two lanes side by side), then REPRODUCE_FINAL (the random sweep of
+    every controller at its default and tuned gains), then `wpsim report`, and prints how long
     each step took. Everything is written under data/runs/ and reports/paper/.
     """
     import subprocess
@@ -272,6 +323,11 @@ def reproduce(session: nox.Session) -> None:
             session.log(f"done: {name} in {elapsed:.1f} s")
             start(lane)
         time.sleep(0.05)
+    for name, args in REPRODUCE_FINAL:
+        t0 = time.perf_counter()
+        session.log(f"start: {name}: wpsim {' '.join(args)}")
+        session.run("wpsim", *args, env={"MPLBACKEND": "Agg"})
+        timings.append((name, time.perf_counter() - t0))
     t0 = time.perf_counter()
     session.run("wpsim", "report", "--name", "paper", *_report_inputs(), env={"MPLBACKEND": "Agg"})
     timings.append(("report", time.perf_counter() - t0))

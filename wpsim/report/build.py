@@ -16,7 +16,10 @@ Table III, reductions              runs of the paper's scenarios (turn-45, turn-
                                    complex) in any sweep log, both controllers
 Fig. 2, 6, 7, corner zoom          the traces of those runs (the unperturbed start)
 Fig. 5                             tuning logs of the standard and new controllers on one path
-turn angle, max |T|                runs of random polylines (``seed`` set) in any sweep log
+turn angle, max |T|                runs of random polylines (``seed`` set) in any sweep log,
+                                   at default gains
+every controller, default/tuned    the same runs, every controller and gain set
+                                   (``wpsim sweep --tuned``)
 robust tuning                      tuning logs on several polylines
 =================================  ==========================================================
 
@@ -43,6 +46,8 @@ from wpsim.report import render
 from wpsim.report.inputs import (
     CONTROLLER_ORDER,
     PAPER_SCENARIOS,
+    PEER_SWEEP_COMMAND,
+    PEER_TUNE_COMMAND,
     ROBUST_COMMAND,
     SWEEP_PAPER_COMMAND,
     SWEEP_RANDOM_COMMAND,
@@ -83,6 +88,7 @@ FIGURE_STEMS: tuple[str, ...] = (
     "fig7-complex",
     "turn-angle-errors",
     "max-cross-track",
+    "peers-turn-angle",
     "corner-zoom",
     "robust-tuning",
 )
@@ -810,7 +816,7 @@ def _random_caption(runs: pl.DataFrame) -> str:
 
 
 def _section_turn_angle(ctx: _Context) -> Section:
-    title = "Errors against turn angle (random sharp-turn polylines)"
+    title = "Errors against turn angle (random sharp-turn polylines, default gains)"
     runs = ctx.inputs.random_runs()
     command = (
         _command(_logs_of(ctx.inputs, runs), SWEEP_RANDOM_COMMAND)
@@ -826,6 +832,7 @@ def _section_turn_angle(ctx: _Context) -> Section:
         agg, how, missing = turn_angle_table(ctx.inputs)
     if agg is None:
         return Section("turn-angle", title, missing=tuple(missing), command=command)
+    agg, runs = _default_gains(agg), _default_gains(runs)
     fig, axes = figs.new_figure(2, 1, width=10.0, height=3.8)
     agg = agg.with_columns(((pl.col("turn_lo") + pl.col("turn_hi")) / 2).alias("turn_deg"))
     for ax, (m, (short, unit, eq)) in zip(axes[0], TABLE3_METRICS.items(), strict=True):
@@ -890,7 +897,7 @@ def _section_turn_angle(ctx: _Context) -> Section:
 
 
 def _section_max_t(ctx: _Context) -> Section:
-    title = "Distribution of max |T| per controller (random sharp-turn polylines)"
+    title = "Distribution of max |T| per controller (random sharp-turn polylines, default gains)"
     runs = ctx.inputs.random_runs()
     command = (
         _command(_logs_of(ctx.inputs, runs), SWEEP_RANDOM_COMMAND)
@@ -899,6 +906,7 @@ def _section_max_t(ctx: _Context) -> Section:
     )
     if runs.height == 0:
         return Section("max-t", title, missing=tuple(_random_missing()), command=command)
+    runs = _default_gains(runs)
     fig, axes = figs.new_figure(1, 1, width=7.0, height=4.0)
     figs.max_cross_track_distribution(axes[0, 0], runs)
     ctx.save(fig, "max-cross-track")
@@ -931,6 +939,258 @@ def _section_max_t(ctx: _Context) -> Section:
         tables=(table,),
         figures=(FigureRef("max-cross-track", "Distribution of max |T|", caption),),
         command=command,
+    )
+
+
+def _default_gains(frame: pl.DataFrame) -> pl.DataFrame:
+    """The rows at each controller's default gains, if there are any (else all rows)."""
+    if "gain_set" not in frame.columns:
+        return frame
+    default = frame.filter(pl.col("gain_set") == "default")
+    return default if default.height else frame
+
+
+def _peer_order(frame: pl.DataFrame) -> pl.DataFrame:
+    """Sorted as the report shows controllers: the paper's two, the other built-ins, then the
+    rest by name; within a controller default, tuned, then the other gain sets."""
+    from wpsim.controllers import BUILTIN
+
+    corder = {c: i for i, c in enumerate(dict.fromkeys([*CONTROLLER_ORDER, *BUILTIN]))}
+    gorder = {"default": 0, "tuned": 1}
+    extra = [c for c in ("turn_lo",) if c in frame.columns]
+    return (
+        frame.with_columns(
+            pl.col("controller")
+            .replace_strict(corder, default=len(corder), return_dtype=pl.Int64)
+            .alias("_c"),
+            pl.col("gain_set")
+            .replace_strict(gorder, default=len(gorder), return_dtype=pl.Int64)
+            .alias("_g"),
+        )
+        .sort("_c", "controller", "_g", "gain_set", *extra)
+        .drop("_c", "_g")
+    )
+
+
+def _ci_text(row: dict[str, Any], name: str, digits: int = 2) -> str:
+    lo, hi = row.get(f"{name}_ci_low"), row.get(f"{name}_ci_high")
+    if lo is None or hi is None:
+        return _f(row[name], digits)
+    return f"{_f(row[name], digits)} [{_f(lo, digits)}, {_f(hi, digits)}]"
+
+
+def _best(table: pl.DataFrame, column: str, label: str, unit: str, high: bool = False) -> str:
+    """ "lowest eq. 12: switching (default) 1.47 mm, then …" over the rows of ``table``."""
+    ranked = table.filter(pl.col(column).is_not_null()).sort(column, descending=high)
+    if ranked.height == 0:
+        return ""
+    parts = [
+        f"{r['controller']} ({r['gain_set']}) {_f(r[column])}"
+        for r in ranked.head(3).iter_rows(named=True)
+    ]
+    return f"{'highest' if high else 'lowest'} {label} ({unit}): " + ", then ".join(parts)
+
+
+def _section_peers(ctx: _Context) -> Section:
+    """Every controller of the random sweep, at its default and its tuned gains (issue: peer
+    controllers on the same footing): whole-run metrics and the breakdown by turn-angle bin."""
+    from wpsim import analysis
+
+    title = "Every controller on random sharp-turn polylines, with default and tuned gains"
+    runs = ctx.inputs.random_runs()
+    command = (
+        _command(_logs_of(ctx.inputs, runs), PEER_SWEEP_COMMAND)
+        if runs.height
+        else PEER_SWEEP_COMMAND
+    )
+    if runs.height == 0:
+        return Section("peers", title, missing=tuple(_random_missing()), command=command)
+    missing: list[str] = []
+    if not (runs["gain_set"] == "tuned").any():
+        missing.append(
+            "tuned gains: no random run has the gain set 'tuned' (tune each controller with "
+            f"`{PEER_TUNE_COMMAND.format(controller='<name>')}`, then run "
+            f"`{PEER_SWEEP_COMMAND}`; `nox -s reproduce` does "
+            "both)"
+        )
+    ctx.progress("comparing every controller and gain set (wpsim.analysis.scenario_table)")
+    whole = _peer_order(analysis.scenario_table(runs))
+    gains = (
+        runs.group_by("controller", "gain_set")
+        .agg(pl.col("gain_names").first(), pl.col("gains").unique().alias("sets"))
+        .iter_rows(named=True)
+    )
+    gain_text = {}
+    for g in gains:
+        sets = g["sets"]
+        gain_text[(g["controller"], g["gain_set"])] = (
+            ", ".join(f"{n} {_g(v)}" for n, v in zip(g["gain_names"], sets[0], strict=False))
+            if len(sets) == 1
+            else f"{len(sets)} sets"
+        )
+    whole_rows = tuple(
+        (
+            r["controller"],
+            r["gain_set"],
+            gain_text.get((r["controller"], r["gain_set"]), ""),
+            str(r["n_runs"]),
+            _ci_text(r, "mean_cross_track"),
+            _ci_text(r, "mean_velocity_error"),
+            _ci_text(r, "mean_max_cross_track"),
+            _f(r["max_cross_track"]),
+            f"{r['n_arrived']}/{r['n_runs']}",
+            _ci_text(r, "time_to_goal", 1),
+            _ci_text(r, "angular_effort"),
+        )
+        for r in whole.iter_rows(named=True)
+    )
+    whole_table = Table(
+        (
+            "controller",
+            "gains",
+            "gain values",
+            "runs",
+            "eq. 12 (mm) [95 % CI]",
+            "eq. 13 (mm/s) [95 % CI]",
+            "run's max |T| (mm) [95 % CI]",
+            "max |T| (mm)",
+            "arrived",
+            "time to goal (s) [95 % CI]",
+            "angular effort Σ|Δω| (rad/s) [95 % CI]",
+        ),
+        whole_rows,
+        align="lllrrrrrrrr",
+        caption="Whole runs, per controller and gain set: means over runs of the per-run "
+        "metrics as logged (eq. 12, eq. 13, a run's max |T|, Σ|Δω| over the run) with 95 % "
+        "Student-t intervals over runs; max |T| over every run; time to goal over the arrived "
+        "runs.",
+        key="peers",
+    )
+    tables = [whole_table]
+    figures_ = []
+    agg, how, more = (
+        ctx.turn_table.result() if ctx.turn_table is not None else turn_angle_table(ctx.inputs)
+    )
+    missing += [m for m in more if m not in missing]
+    if agg is not None:
+        agg = _peer_order(agg).with_columns(
+            ((pl.col("turn_lo") + pl.col("turn_hi")) / 2).alias("turn_deg")
+        )
+        bin_rows = tuple(
+            (
+                r["controller"],
+                r["gain_set"],
+                f"{r['turn_lo']:.0f}–{r['turn_hi']:.0f}",
+                str(r["n_runs"]),
+                _ci_text(r, "mean_cross_track"),
+                _ci_text(r, "mean_velocity_error"),
+                _f(r["max_abs_cross_track"]),
+                _f(r["p95_abs_cross_track"]),
+                f"{r['n_arrived']}/{r['n_runs']}",
+                _ci_text(r, "time_to_goal", 1),
+                _ci_text(r, "angular_effort"),
+            )
+            for r in agg.iter_rows(named=True)
+        )
+        tables.append(
+            Table(
+                (
+                    "controller",
+                    "gains",
+                    "turn (°)",
+                    "runs",
+                    "eq. 12 per turn (mm) [95 % CI]",
+                    "eq. 13 per turn (mm/s) [95 % CI]",
+                    "max |T| (mm)",
+                    "p95 |T| (mm)",
+                    "arrived",
+                    "time to goal (s) [95 % CI]",
+                    "Σ|Δω| per turn (rad/s) [95 % CI]",
+                ),
+                bin_rows,
+                align="lllrrrrrrrr",
+                caption="Per controller, gain set and turn-angle bin. "
+                + how
+                + " max and p95 of |T| over the pooled samples of the turns; Σ|Δω| per turn "
+                "includes the step into the turn; arrival and time to goal are those of the "
+                "whole runs with a turn in the bin.",
+                key="peers-turn-angle",
+            )
+        )
+        fig, axes = figs.new_figure(2, 2, width=10.0, height=7.4)
+        panels = (
+            ("mean_cross_track", "eq. 12 per turn (mm)", "mean cross-track error", True),
+            ("mean_velocity_error", "eq. 13 per turn (mm/s)", "mean velocity error", True),
+            ("max_abs_cross_track", "max |T| in the turn (mm)", "largest cross-track error", False),
+            ("angular_effort", "Σ|Δω| per turn (rad/s)", "angular effort", True),
+        )
+        for ax, (col, ylabel, ttl, band) in zip(axes.flat, panels, strict=True):
+            figs.gain_sets_vs_turn_angle(
+                ax,
+                agg,
+                x="turn_deg",
+                y=col,
+                lo=f"{col}_ci_low" if band else None,
+                hi=f"{col}_ci_high" if band else None,
+                ylabel=ylabel,
+                title=ttl,
+                legend=False,
+            )
+        axes[1, 1].set_yscale("log")
+        handles, labels = axes[0, 0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=8)
+        ctx.save(fig, "peers-turn-angle")
+        figures_.append(
+            FigureRef(
+                "peers-turn-angle",
+                "Every controller against turn angle, default and tuned gains",
+                "Dashed: default gains; solid: tuned gains (point A of the controller's own "
+                "MOPSO tuning on other random sharp-turn polylines); bands: 95 % confidence "
+                "intervals over runs; angular effort on a log axis. "
+                + how
+                + " "
+                + _random_caption(runs),
+            )
+        )
+    findings = [
+        s
+        for s in (
+            _best(whole, "mean_cross_track", "eq. 12", "mm"),
+            _best(whole, "mean_velocity_error", "eq. 13", "mm/s"),
+            _best(whole, "mean_max_cross_track", "run's max |T|", "mm"),
+            _best(whole, "angular_effort", "angular effort", "rad/s"),
+            _best(whole, "time_to_goal", "time to goal", "s"),
+        )
+        if s
+    ]
+    arrival = whole.filter(pl.col("n_arrived") < pl.col("n_runs"))
+    findings.append(
+        "every controller and gain set reached the goal on every polyline"
+        if arrival.height == 0
+        else "runs that did not reach the goal: "
+        + ", ".join(
+            f"{r['controller']} ({r['gain_set']}) {r['n_runs'] - r['n_arrived']} of {r['n_runs']}"
+            for r in arrival.iter_rows(named=True)
+        )
+    )
+    paragraphs = (
+        "Every controller on the same polylines, robot limits, time step and metrics. "
+        "'default' is a controller's documented default gains (the paper's point A for "
+        "standard and new); 'tuned' is point A of its own MOPSO tuning on 8 other random "
+        "sharp-turn polylines (least mean square of eq. 12 and eq. 13, min–max normalised over "
+        f"its Pareto front; `{PEER_TUNE_COMMAND.format(controller='<name>')}`). Point A "
+        "trades eq. 12 against eq. 13, so "
+        "tuned gains are not better on both: read the two columns together.",
+        "From these runs: " + "; ".join(findings) + ".",
+    )
+    return Section(
+        "peers",
+        title,
+        paragraphs=paragraphs,
+        tables=tuple(tables),
+        figures=tuple(figures_),
+        command=command,
+        missing=tuple(missing),
     )
 
 
@@ -1128,6 +1388,7 @@ def make_report(
             _section_fig7(ctx),
             _section_turn_angle(ctx),
             _section_max_t(ctx),
+            _section_peers(ctx),
             _section_zoom(ctx),
             _section_robust(ctx),
             _section_performance(ctx),

@@ -35,6 +35,7 @@ __all__ = [
     "corner_zoom",
     "error_vs_turn_angle",
     "gain_comparison",
+    "gain_sets_vs_turn_angle",
     "max_cross_track_distribution",
     "new_figure",
     "pareto_fronts",
@@ -43,9 +44,19 @@ __all__ = [
     "trajectories",
 ]
 
-#: Colour of each built-in controller, the same in every figure (colour-blind safe pair).
-CONTROLLER_COLORS: dict[str, str] = {"standard": "#d95f02", "new": "#1b9e77"}
-_OTHER_COLORS = ("#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d", "#666666")
+#: Colour of each built-in controller, the same in every figure (ColorBrewer Dark2; the paper's
+#: two laws a colour-blind safe pair).
+CONTROLLER_COLORS: dict[str, str] = {
+    "standard": "#d95f02",
+    "new": "#1b9e77",
+    "switching": "#7570b3",
+    "pure_pursuit": "#e7298a",
+    "rpp": "#66a61e",
+    "stanley": "#e6ab02",
+}
+_OTHER_COLORS = ("#a6761d", "#666666", "#1f78b4", "#b15928", "#6a3d9a", "#000000")
+#: Line style of each gain set (:attr:`wpsim.sweep.RunSpec.gain_set`) in the peer figures.
+GAIN_SET_STYLES: dict[str, str] = {"default": "--", "tuned": "-"}
 #: Drawing of the reference waypoint path.
 _PATH_STYLE = {"color": "0.15", "linestyle": "--", "linewidth": 1.0, "marker": "o", "ms": 3.5}
 #: Fixed style for every figure (no dependence on the user's matplotlibrc).
@@ -66,7 +77,7 @@ _RC = {
 
 
 def color(controller: str, index: int = 0) -> str:
-    """The colour of ``controller``: fixed for "standard" and "new", else from a cycle by
+    """The colour of ``controller``: fixed for the built-in controllers, else from a cycle by
     ``index`` (its position among the controllers shown)."""
     return CONTROLLER_COLORS.get(controller, _OTHER_COLORS[index % len(_OTHER_COLORS)])
 
@@ -371,6 +382,56 @@ def error_vs_turn_angle(
     if title:
         ax.set_title(title)
     _legend(ax, framealpha=0.85)
+    return ax
+
+
+def gain_sets_vs_turn_angle(
+    ax: Axes,
+    table: pl.DataFrame,
+    *,
+    x: str,
+    y: str,
+    ylabel: str,
+    lo: str | None = None,
+    hi: str | None = None,
+    title: str | None = None,
+    legend: bool = True,
+) -> Axes:
+    """Every (controller, gain set) of ``table`` against turn angle: one colour per controller,
+    dashed for its default gains and solid for its tuned ones (:data:`GAIN_SET_STYLES`; other
+    gain sets dotted), with a band from ``lo`` / ``hi`` if given (e.g. a 95 % confidence
+    interval).
+
+    Args:
+        table: one row per (controller, gain_set, turn-angle bin); ``x`` the bin's centre
+            (degrees), ``y`` the value. Rows with a null ``y`` are skipped.
+    """
+    names = table["controller"].unique(maintain_order=True).to_list()
+    for i, name in enumerate(names):
+        c = color(name, i)
+        mine = table.filter(pl.col("controller") == name)
+        for gain_set in mine["gain_set"].unique(maintain_order=True).to_list():
+            part = mine.filter((pl.col("gain_set") == gain_set) & pl.col(y).is_not_null()).sort(x)
+            xv, yv = (part[col].to_numpy().astype(np.float64) for col in (x, y))
+            if lo is not None and hi is not None:
+                lv, hv = (part[col].to_numpy().astype(np.float64) for col in (lo, hi))
+                ax.fill_between(xv, lv, hv, color=c, alpha=0.15, lw=0)
+            ax.plot(
+                xv,
+                yv,
+                ls=GAIN_SET_STYLES.get(gain_set, ":"),
+                marker="o",
+                color=c,
+                ms=2.5,
+                lw=1.1,
+                label=f"{name} ({gain_set})",
+            )
+    ax.set_xlabel("turn angle (degrees)")
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    if legend:
+        _legend(ax, framealpha=0.85, ncols=2)
     return ax
 
 

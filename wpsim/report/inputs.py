@@ -22,6 +22,8 @@ from wpsim.report.model import InputFile
 __all__ = [
     "CONTROLLER_ORDER",
     "PAPER_SCENARIOS",
+    "PEER_SWEEP_COMMAND",
+    "PEER_TUNE_COMMAND",
     "TABLE3_METRICS",
     "TURN_SCENARIOS",
     "Inputs",
@@ -52,6 +54,16 @@ CONTROLLER_ORDER: tuple[str, ...] = ("standard", "new")
 SWEEP_PAPER_COMMAND = "wpsim sweep data/sweeps/paper.toml"
 SWEEP_RANDOM_COMMAND = "wpsim sweep data/sweeps/random-sharp.toml"
 TUNE_COMMAND = "wpsim tune --controller {controller} --out data/runs"
+#: How `nox -s reproduce` tunes every controller for the peer comparison (one per controller),
+#: and the sweep that runs them with their tuned gains.
+PEER_TUNE_COMMAND = (
+    "wpsim tune --controller {controller} --scenario random --n-paths 8 --path-seed 1000 "
+    "--evaluations 2000 --particles 200 --test-paths 64 --out data/runs/peers"
+)
+PEER_SWEEP_COMMAND = (
+    "wpsim sweep data/sweeps/random-sharp.toml --tuned "
+    "data/runs/peers/tune-standard-seed0.json,data/runs/peers/tune-new-seed0.json,…"
+)
 ROBUST_COMMAND = (
     "wpsim tune --controller new --scenario random --n-paths 8 --evaluations 1000 "
     "--test-paths 64 --path-seed 1 --out data/runs/robust"
