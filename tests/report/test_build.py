@@ -446,3 +446,55 @@ def test_performance_section_without_history(
     (section,) = [s for s in built.report.sections if s.key == "performance"]
     assert not section.figures
     assert "nox -s bench" in " ".join(section.missing)
+
+
+# --------------------------------------------------------------------------- peers
+
+
+def test_peer_section_compares_default_and_tuned_gains(tmp_path: Path) -> None:
+    """A random sweep of two controllers, one with tuned gains as well: one row per controller
+    and gain set, equal to the aggregation of the runs, the per-turn rows and the figure."""
+    from tests.report.conftest import TINY_SPEC
+    from wpsim import analysis
+    from wpsim.sweep import SweepConfig, TunedGains, run_sweep
+
+    config = SweepConfig(
+        name="peers",
+        scenarios=("random",),
+        seeds=(0, 1, 2),
+        spec=TINY_SPEC,
+        spec_name="tiny",
+        controllers=("new", "stanley"),
+        tuned=(TunedGains("stanley", (2.0, 1.0, 4.0), "tune-stanley.json"),),
+        pose_rate=0.0,
+    )
+    log = run_sweep(config, tmp_path / "peers.mcap").path
+    built = build([log], name="peers", out_dir=tmp_path / "report")
+    page = _html(built)
+    shown = _html_table(page, "peers")
+    assert shown[0][:4] == ["controller", "gains", "gain values", "runs"]
+    assert [r[:2] for r in shown[1:]] == [
+        ["new", "default"],
+        ["stanley", "default"],
+        ["stanley", "tuned"],
+    ]
+    assert shown[3][2] == "k_e 2, k_s 1, k_h 4"
+    want = analysis.scenario_table(read_runs(log))
+    for row in shown[1:]:
+        w = want.filter((pl.col("controller") == row[0]) & (pl.col("gain_set") == row[1]))
+        assert row[3] == "3"
+        assert row[4].startswith(f"{w['mean_cross_track'][0]:.2f} [")
+        assert row[7] == f"{w['max_cross_track'][0]:.2f}"
+        assert row[10].startswith(f"{w['angular_effort'][0]:.2f} [")
+    bins = _html_table(page, "peers-turn-angle")[1:]
+    assert {(r[0], r[1]) for r in bins} == {(r[0], r[1]) for r in shown[1:]}
+    assert "peers-turn-angle" in built.figures
+    (section,) = [s for s in built.report.sections if s.key == "peers"]
+    assert not section.missing
+    assert any("lowest eq. 12" in p for p in section.paragraphs)
+
+
+def test_peer_section_says_when_no_gains_were_tuned(full: rb.BuiltReport) -> None:
+    (section,) = [s for s in full.report.sections if s.key == "peers"]
+    assert any("no random run has the gain set 'tuned'" in m for m in section.missing)
+    assert section.tables  # the default gains are still compared

@@ -1009,7 +1009,7 @@ def _section_peers(ctx: _Context) -> Section:
     if not (runs["gain_set"] == "tuned").any():
         missing.append(
             "tuned gains: no random run has the gain set 'tuned' (tune each controller with "
-            f"`{PEER_TUNE_COMMAND.format(controller='<name>')}`, then run "
+            f"`{PEER_TUNE_COMMAND.format(controller='NAME')}`, then run "
             f"`{PEER_SWEEP_COMMAND}`; `nox -s reproduce` does "
             "both)"
         )
@@ -1178,7 +1178,7 @@ def _section_peers(ctx: _Context) -> Section:
         "'default' is a controller's documented default gains (the paper's point A for "
         "standard and new); 'tuned' is point A of its own MOPSO tuning on 8 other random "
         "sharp-turn polylines (least mean square of eq. 12 and eq. 13, min–max normalised over "
-        f"its Pareto front; `{PEER_TUNE_COMMAND.format(controller='<name>')}`). Point A "
+        f"its Pareto front; `{PEER_TUNE_COMMAND.format(controller='NAME')}`). Point A "
         "trades eq. 12 against eq. 13, so "
         "tuned gains are not better on both: read the two columns together.",
         "From these runs: " + "; ".join(findings) + ".",
