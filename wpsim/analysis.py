@@ -274,82 +274,83 @@ def waypoint_segments(
         .select(*keys, pl.col("v_ref").cast(pl.Float64))
         .collect()
     )
+    v_refs = info["v_ref"].unique()
     columns = ("source", "run", "step", "waypoint", "cross_track", "v", "omega")
-    carry = pl.DataFrame(
-        schema={
-            "source": pl.UInt32,
-            "run": pl.UInt32,
-            "_last_step": pl.Int64,
-            "_last_w": pl.Float64,
-        }
-    )
+    k = (pl.col("waypoint").cast(pl.Int64) - 1).alias("k")
     parts: list[pl.DataFrame] = []
     pooled: list[pl.DataFrame] = []
     for batch in _trace_batches(_with_source(trace).select(columns)):
-        df = (
-            batch.join(info, on=keys, how="inner")
-            .sort(*keys, "step")
-            .with_columns(pl.col("step").cast(pl.Int64))
-            .join(carry, on=keys, how="left")
+        # complete runs only; |v - v_r| with the run's v_r (a literal when all runs share it)
+        if v_refs.len() == 1:
+            df = batch.filter(pl.struct(keys).is_in(info.select(pl.struct(keys)).to_series()))
+            dv = (pl.col("v") - v_refs[0]).abs()
+        else:
+            df = batch.join(info, on=keys, how="inner")
+            dv = (pl.col("v") - pl.col("v_ref")).abs()
+        # Within a group, polars keeps the rows in frame order: each run's steps ascending.
+        parts.append(
+            df.group_by(*keys, k).agg(
+                pl.len().alias("samples"),
+                pl.col("cross_track").abs().sum().alias("sum_t"),
+                dv.sum().alias("sum_dv"),
+                pl.col("cross_track").abs().max().alias("max_t"),
+                pl.col("omega").diff().abs().sum().alias("_inner"),
+                pl.col("step").first().cast(pl.Int64).alias("_first_step"),
+                pl.col("step").last().cast(pl.Int64).alias("_last_step"),
+                pl.col("omega").first().alias("_first_w"),
+                pl.col("omega").last().alias("_last_w"),
+            )
         )
-        first = ~(
-            (pl.col("source") == pl.col("source").shift(1))
-            & (pl.col("run") == pl.col("run").shift(1))
-        ).fill_null(False)
-        df = df.with_columns(
-            pl.when(first).then(pl.col("_last_w")).otherwise(pl.col("omega").shift(1)).alias("_pw"),
-            pl.when(first)
-            .then(pl.col("_last_step"))
-            .otherwise(pl.col("step").shift(1))
-            .alias("_ps"),
+        if pool is not None:
+            pooled.append(
+                df.select(*keys, k, pl.col("cross_track").abs().alias("abs_t"))
+                .join(pool, on=[*keys, "k"], how="inner")
+                .select("group", "abs_t")
+            )
+    schema = {"source": pl.UInt32, "run": pl.UInt32, "k": pl.Int64, "samples": pl.UInt32}
+    schema |= {c: pl.Float64 for c in ("sum_t", "sum_dv", "max_t", "effort")}
+    if not parts:
+        stretches = pl.DataFrame(schema=schema)
+    else:
+        # The pieces of a run (one per stretch and batch), in step order: each must start one
+        # step after the one before ends, and adds the jump from that one's last ω.
+        pieces = (
+            pl.concat(parts)
+            .sort(*keys, "_first_step")
+            .with_columns(
+                pl.col("_last_step").shift(1).over(keys).alias("_prev_step"),
+                pl.col("_last_w").shift(1).over(keys).alias("_prev_w"),
+            )
         )
-        bad = df.filter(
-            pl.when(pl.col("_ps").is_null())
-            .then(pl.col("step") != 0)
-            .otherwise(pl.col("step") != pl.col("_ps") + 1)
+        bad = pieces.filter(
+            (pl.col("_last_step") - pl.col("_first_step") + 1 != pl.col("samples"))
+            | pl.when(pl.col("_prev_step").is_null())
+            .then(pl.col("_first_step") != 0)
+            .otherwise(pl.col("_first_step") != pl.col("_prev_step") + 1)
         )
         if bad.height:
             r = bad.row(0, named=True)
             raise ValueError(
-                f"trace of run {r['run']} (log {r['source']}): step {r['step']} does not follow "
-                f"step {r['_ps']}; the per-turn tables need every step of a run, in logged order"
+                f"trace of run {r['run']} (log {r['source']}): the steps from "
+                f"{r['_first_step']} are not consecutive in logged order after step "
+                f"{r['_prev_step']}; the per-turn tables need every step of a run, in order"
             )
-        df = df.with_columns(
-            (pl.col("waypoint").cast(pl.Int64) - 1).alias("k"),
-            pl.col("cross_track").abs().alias("abs_t"),
-            (pl.col("omega") - pl.col("_pw")).abs().fill_null(0.0).alias("_dw"),
-        )
-        parts.append(
-            df.group_by(*keys, "k").agg(
-                pl.len().alias("samples"),
-                pl.col("abs_t").sum().alias("sum_t"),
-                (pl.col("v") - pl.col("v_ref")).abs().sum().alias("sum_dv"),
-                pl.col("abs_t").max().alias("max_t"),
-                pl.col("_dw").sum().alias("effort"),
+        stretches = (
+            pieces.with_columns(
+                (
+                    pl.col("_inner") + (pl.col("_first_w") - pl.col("_prev_w")).abs().fill_null(0.0)
+                ).alias("effort")
             )
+            .group_by(*keys, "k")
+            .agg(
+                pl.col("samples").sum(),
+                pl.col("sum_t").sum(),
+                pl.col("sum_dv").sum(),
+                pl.col("max_t").max(),
+                pl.col("effort").sum(),
+            )
+            .sort(*keys, "k")
         )
-        if pool is not None:
-            pooled.append(df.join(pool, on=[*keys, "k"], how="inner").select("group", "abs_t"))
-        last = df.group_by(keys).agg(
-            pl.col("step").last().alias("_last_step"), pl.col("omega").last().alias("_last_w")
-        )
-        carry = pl.concat([carry, last]).unique(subset=keys, keep="last", maintain_order=True)
-    schema = {"source": pl.UInt32, "run": pl.UInt32, "k": pl.Int64, "samples": pl.UInt32}
-    schema |= {c: pl.Float64 for c in ("sum_t", "sum_dv", "max_t", "effort")}
-    stretches = (
-        pl.concat(parts)
-        .group_by(*keys, "k")
-        .agg(
-            pl.col("samples").sum(),
-            pl.col("sum_t").sum(),
-            pl.col("sum_dv").sum(),
-            pl.col("max_t").max(),
-            pl.col("effort").sum(),
-        )
-        .sort(*keys, "k")
-        if parts
-        else pl.DataFrame(schema=schema)
-    )
     if pool is None:
         return stretches, None
     values = (

@@ -369,3 +369,30 @@ def test_random_scenario_is_the_cli_random_path(small_config) -> None:
         (p,) = paths.random_polylines(1, np.random.default_rng(spec.seed), paths.SHARP)
         assert np.array_equal(p.waypoints, spec.polyline.waypoints)
         assert spec.polyline.name == f"random-seed{spec.seed}"
+
+
+def test_a_reader_closed_early_or_on_its_own_thread_stops_cleanly(small_log: str) -> None:
+    """A query that needs a few rows stops the read-ahead; a reader generator that the garbage
+    collector finalises on one of the reader's own threads must not try to wait for itself."""
+    import threading
+
+    from wpsim.logs import reader
+
+    log = open_log(small_log)
+    assert log.trace().head(3).collect().height == 3
+    mf, channel = log._mcap, log._trace_channel
+    gen = reader._decoded_chunks(mf, reader._chunks_with(mf, {channel}), {channel})
+    next(gen)
+    errors: list[BaseException] = []
+
+    def close() -> None:
+        try:
+            gen.close()
+        except BaseException as exc:  # pragma: no cover - the failure being tested
+            errors.append(exc)
+
+    t = threading.Thread(target=close, name=f"{reader._THREAD_PREFIX}-test")
+    t.start()
+    t.join(10)
+    assert not t.is_alive()
+    assert errors == []

@@ -55,6 +55,7 @@ waypoint               UInt32    active waypoint index k
 from __future__ import annotations
 
 import os
+import threading
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -129,6 +130,7 @@ _TOPIC_SCHEMA = {
 }
 #: Reader threads: one per core (measured on 2 cores: 2 threads beat 3 and 4).
 T = TypeVar("T")
+_THREAD_PREFIX = "wpsim-log-read"
 _WORKERS = max(2, min(8, os.cpu_count() or 2))
 
 
@@ -200,21 +202,28 @@ def _decoded_chunks(
         msgs = [m for m in iter_messages(data, mf.path, chunk) if m[0] in channel_ids]  # type: ignore[arg-type]
         return work(data, msgs) if work is not None else (data, msgs)  # type: ignore[return-value]
 
+    pool = ThreadPoolExecutor(_WORKERS, thread_name_prefix=_THREAD_PREFIX)
+    ahead: deque = deque()
     try:
-        with ThreadPoolExecutor(_WORKERS, thread_name_prefix="wpsim-log-read") as pool:
-            ahead: deque = deque()
-            it = iter(chunks)
-            for chunk in it:
-                ahead.append(pool.submit(load, chunk))
-                if len(ahead) >= 2 * _WORKERS:
-                    break
-            while ahead:
-                result = ahead.popleft().result()
-                nxt = next(it, None)
-                if nxt is not None:
-                    ahead.append(pool.submit(load, nxt))
-                yield result
+        it = iter(chunks)
+        for chunk in it:
+            ahead.append(pool.submit(load, chunk))
+            if len(ahead) >= 2 * _WORKERS:
+                break
+        while ahead:
+            result = ahead.popleft().result()
+            nxt = next(it, None)
+            if nxt is not None:
+                ahead.append(pool.submit(load, nxt))
+            yield result
     finally:
+        # Closed early (a query that needs only some rows) or garbage-collected: drop the
+        # chunks read ahead. The collector may run this on one of the pool's own threads,
+        # which must not wait for itself.
+        for future in ahead:
+            future.cancel()
+        own = threading.current_thread().name.startswith(_THREAD_PREFIX)
+        pool.shutdown(wait=not own, cancel_futures=True)
         os.close(fd)
 
 
