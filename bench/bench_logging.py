@@ -10,8 +10,10 @@ normal test run) every benchmark runs once, untimed, on :data:`UNTIMED_ROBOT_STE
 Benchmarks and their ``extra_info`` (throughputs end in ``_per_s``):
 
 - ``test_sweep_with_logging``: ``robot_steps_per_s`` (end to end: simulation, encoding,
-  compression, writing, rename), ``mb_written_per_s``, ``bytes_per_robot_step``, and
-  ``logging_time_ratio`` = time with logging / time of the same sweep without trace or poses
+  compression, writing, rename; by the benchmark clock, CPU seconds of every thread unless
+  ``--wall-time``) and ``robot_steps_per_s_wall`` (wall clock, the best round),
+  ``mb_written_per_s`` (wall), ``bytes_per_robot_step``, and ``logging_time_ratio`` = wall time
+  with logging / wall time of the same sweep without trace or poses
   (``robot_steps_per_s_unlogged``), both measured in this session.
 - ``test_ingest_trace``: the whole trace table collected into polars, ``rows_per_s`` (by the
   benchmark clock: CPU seconds of all threads unless ``--wall-time``) and ``rows_per_s_wall``;
@@ -121,11 +123,13 @@ def test_sweep_with_logging(benchmark, tmp_path: Path, size: int) -> None:
     info["runs"] = result.runs
     info["zstd_level"] = ZSTD_LEVEL
     info["robot_steps_per_s"] = result.robot_steps / seconds
-    info["mb_written_per_s"] = result.bytes / 1e6 / seconds
+    info["robot_steps_per_s_wall"] = result.robot_steps / result.seconds
+    info["mb_written_per_s"] = result.bytes / 1e6 / result.seconds
     info["bytes_per_robot_step"] = result.bytes / result.robot_steps
     info["file_bytes"] = result.bytes
     info["robot_steps_per_s_unlogged"] = base.robot_steps / base.seconds
-    info["logging_time_ratio"] = seconds / base.seconds
+    # both wall clock (the sweep's own timing), so the ratio does not mix clocks
+    info["logging_time_ratio"] = result.seconds / base.seconds
 
 
 def test_ingest_trace(benchmark, logged_sweep: dict[str, object]) -> None:
