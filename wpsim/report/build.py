@@ -1395,10 +1395,20 @@ def make_report(
         ]
     missing = tuple(dict.fromkeys(m for s in sections for m in s.missing))  # once each
     n_sweeps, n_tunes = len(inputs.sweeps), len(inputs.tunes)
+    shown = (
+        _peer_order(
+            inputs.runs.select("controller")
+            .unique()
+            .with_columns(pl.lit("default").alias("gain_set"))
+        )["controller"].to_list()
+        if inputs.runs.height
+        else []
+    )
+    others = [c for c in shown if c not in CONTROLLER_ORDER]
     summary = [
         "A benchmark report of waypoint-tracking controllers for a differential-drive robot: the "
         "paper's standard controller (Kanayama, eq. 6) and its new cross-track controller "
-        "(eq. 8), rebuilt from "
+        "(eq. 8)" + (f", beside {_short_list(others)}" if others else "") + ", rebuilt from "
         f"{n_sweeps} sweep log(s) with {inputs.runs.height} complete runs and {n_tunes} tuning "
         "log(s), without simulating anything. Units: mm, mm/s, rad/s, s.",
         *inputs.notes,
