@@ -150,6 +150,22 @@ def _wilson(k: pl.Expr, n: pl.Expr, which: str) -> pl.Expr:
     return centre - half if which == "low" else centre + half
 
 
+def _mean_sd(column: str, name: str) -> list[pl.Expr]:
+    """``name`` = mean of ``column`` and ``name_sd`` = its standard deviation, the pair that
+    :func:`_finish` turns into a t-interval."""
+    return [pl.col(column).mean().alias(name), pl.col(column).std().alias(f"{name}_sd")]
+
+
+def _arrival_columns() -> list[pl.Expr]:
+    """``arrival_rate`` = n_arrived / n_runs with its Wilson interval."""
+    k, n = pl.col("n_arrived"), pl.col("n_runs")
+    return [
+        (k.cast(pl.Float64) / n).alias("arrival_rate"),
+        _wilson(k, n, "low").alias("arrival_ci_low"),
+        _wilson(k, n, "high").alias("arrival_ci_high"),
+    ]
+
+
 def _finish(df: pl.DataFrame, t_columns: Sequence[tuple[str, str]]) -> pl.DataFrame:
     """Join the t-quantiles for the count columns used and add the t-intervals."""
     lf = df.lazy()
@@ -205,17 +221,22 @@ def _turn_bins(width: float) -> pl.Expr:
 # --------------------------------------------------------------------------- tables
 
 
+def _with_source(lf: pl.LazyFrame) -> pl.LazyFrame:
+    """``lf`` with a ``source`` column (UInt32 0, one log) if it has none."""
+    if "source" in lf.collect_schema().names():
+        return lf
+    return lf.with_columns(pl.lit(0, dtype=pl.UInt32).alias("source"))
+
+
 def segments(runs: pl.DataFrame, *, bin_width: float = BIN_WIDTH) -> pl.LazyFrame:
     """One row per (run, interior waypoint k) of the complete runs: ``source``, ``run``, ``k``
     (Int64), ``turn_deg`` (|turn angle|, degrees), ``turn_lo``/``turn_hi`` (bin, degrees),
     ``controller``, ``gain_set``, ``v_ref``."""
     if not (0 < bin_width <= 180):
         raise ValueError(f"bin width must be in (0, 180] degrees, got {bin_width}")
-    lf = runs.lazy()
-    if "source" not in runs.columns:
-        lf = lf.with_columns(pl.lit(0, dtype=pl.UInt32).alias("source"))
     return (
-        lf.filter(pl.col("complete"))
+        _with_source(runs.lazy())
+        .filter(pl.col("complete"))
         .select("source", "run", "controller", "gain_set", "v_ref", "turn_angles")
         .with_columns(
             pl.int_ranges(1, pl.col("turn_angles").list.len() + 1, dtype=pl.Int64).alias("k")
@@ -227,12 +248,6 @@ def segments(runs: pl.DataFrame, *, bin_width: float = BIN_WIDTH) -> pl.LazyFram
         .with_columns((pl.col("turn_lo") + bin_width).alias("turn_hi"))
         .drop("turn_angles")
     )
-
-
-def _with_source(lf: pl.LazyFrame) -> pl.LazyFrame:
-    if "source" in lf.collect_schema().names():
-        return lf
-    return lf.with_columns(pl.lit(0, dtype=pl.UInt32).alias("source"))
 
 
 #: Trace rows per batch of the one-pass scan of :func:`waypoint_segments` (~40 MB of columns).
@@ -390,7 +405,6 @@ def turn_table(
     per_segment = stretches.join(seg, on=["source", "run", "k"], how="inner").with_columns(
         (pl.col("sum_t") / pl.col("samples")).alias("seg_t"),
         (pl.col("sum_dv") / pl.col("samples")).alias("seg_dv"),
-        pl.col("effort").alias("seg_effort"),
     )
     outcome = _with_source(runs.lazy()).select("source", "run", "arrived", "time_to_goal")
     per_run = (
@@ -401,7 +415,7 @@ def turn_table(
             pl.col("samples").sum().alias("samples"),
             pl.col("seg_t").mean().alias("run_t"),
             pl.col("seg_dv").mean().alias("run_dv"),
-            pl.col("seg_effort").mean().alias("run_effort"),
+            pl.col("effort").mean().alias("run_effort"),
             pl.col("max_t").max().alias("max_t"),
         )
         .join(outcome, on=["source", "run"], how="left")
@@ -410,15 +424,11 @@ def turn_table(
         pl.len().cast(pl.UInt32).alias("n_runs"),
         pl.col("segments").sum().cast(pl.UInt32).alias("n_segments"),
         pl.col("samples").sum().cast(pl.UInt64).alias("n_samples"),
-        pl.col("run_t").mean().alias("mean_cross_track"),
-        pl.col("run_t").std().alias("mean_cross_track_sd"),
-        pl.col("run_dv").mean().alias("mean_velocity_error"),
-        pl.col("run_dv").std().alias("mean_velocity_error_sd"),
-        pl.col("run_effort").mean().alias("angular_effort"),
-        pl.col("run_effort").std().alias("angular_effort_sd"),
+        *_mean_sd("run_t", "mean_cross_track"),
+        *_mean_sd("run_dv", "mean_velocity_error"),
+        *_mean_sd("run_effort", "angular_effort"),
         pl.col("arrived").sum().cast(pl.UInt32).alias("n_arrived"),
-        pl.col("time_to_goal").mean().alias("time_to_goal"),
-        pl.col("time_to_goal").std().alias("time_to_goal_sd"),
+        *_mean_sd("time_to_goal", "time_to_goal"),
         pl.col("max_t").max().alias("max_abs_cross_track"),
     )
     p95 = (
@@ -427,12 +437,7 @@ def turn_table(
         .join(seg.select(*keys, "group").unique(), on="group", how="inner")
         .drop("group")
     )
-    table = groups.collect().join(p95, on=keys, how="left")
-    table = table.with_columns(
-        (pl.col("n_arrived").cast(pl.Float64) / pl.col("n_runs")).alias("arrival_rate"),
-        _wilson(pl.col("n_arrived"), pl.col("n_runs"), "low").alias("arrival_ci_low"),
-        _wilson(pl.col("n_arrived"), pl.col("n_runs"), "high").alias("arrival_ci_high"),
-    )
+    table = groups.collect().join(p95, on=keys, how="left").with_columns(_arrival_columns())
     table = _finish(
         table,
         [
@@ -516,24 +521,15 @@ def scenario_table(runs: pl.DataFrame) -> pl.DataFrame:
         .group_by(keys)
         .agg(
             pl.len().cast(pl.UInt32).alias("n_runs"),
-            pl.col("mean_cross_track").mean().alias("mean_cross_track"),
-            pl.col("mean_cross_track").std().alias("mean_cross_track_sd"),
-            pl.col("mean_velocity_error").mean().alias("mean_velocity_error"),
-            pl.col("mean_velocity_error").std().alias("mean_velocity_error_sd"),
-            pl.col("max_cross_track").mean().alias("mean_max_cross_track"),
-            pl.col("max_cross_track").std().alias("mean_max_cross_track_sd"),
+            *_mean_sd("mean_cross_track", "mean_cross_track"),
+            *_mean_sd("mean_velocity_error", "mean_velocity_error"),
+            *_mean_sd("max_cross_track", "mean_max_cross_track"),
             pl.col("max_cross_track").max().alias("max_cross_track"),
-            pl.col("angular_effort").mean().alias("angular_effort"),
-            pl.col("angular_effort").std().alias("angular_effort_sd"),
+            *_mean_sd("angular_effort", "angular_effort"),
             pl.col("arrived").sum().cast(pl.UInt32).alias("n_arrived"),
-            pl.col("time_to_goal").mean().alias("time_to_goal"),
-            pl.col("time_to_goal").std().alias("time_to_goal_sd"),
+            *_mean_sd("time_to_goal", "time_to_goal"),
         )
-        .with_columns(
-            (pl.col("n_arrived").cast(pl.Float64) / pl.col("n_runs")).alias("arrival_rate"),
-            _wilson(pl.col("n_arrived"), pl.col("n_runs"), "low").alias("arrival_ci_low"),
-            _wilson(pl.col("n_arrived"), pl.col("n_runs"), "high").alias("arrival_ci_high"),
-        )
+        .with_columns(_arrival_columns())
         .collect()
     )
     table = _finish(
@@ -634,8 +630,7 @@ def report_turn_bins(
         .agg(
             pl.len().cast(pl.UInt32).alias("n"),
             pl.col("value").sum().alias("_sum"),
-            pl.col("value").mean().alias("mean"),
-            pl.col("value").std().alias("mean_sd"),
+            *_mean_sd("value", "mean"),
         )
         .collect()
     )

@@ -237,6 +237,16 @@ class _Context:
     nominal: tuple[pl.DataFrame, dict[tuple[str, int], Any]] | None = None
     turn_table: Any = None  # a Future of turn_angle_table(inputs), if started
 
+    def turns(self) -> tuple[pl.DataFrame | None, str, list[str]]:
+        """:func:`turn_angle_table` of the inputs, computed once (on the thread that
+        :func:`make_report` started, if any) for every section that shows it."""
+        if self.turn_table is None:
+            from concurrent.futures import Future
+
+            self.turn_table = Future()
+            self.turn_table.set_result(turn_angle_table(self.inputs))
+        return self.turn_table.result()
+
     def save(self, fig: Any, stem: str) -> None:
         if stem not in FIGURE_STEMS:
             raise AssertionError(f"figure stem {stem!r} is not in FIGURE_STEMS")
@@ -826,10 +836,7 @@ def _section_turn_angle(ctx: _Context) -> Section:
     if runs.height == 0:
         return Section("turn-angle", title, missing=tuple(_random_missing()), command=command)
     ctx.progress("aggregating the random sweep per turn (wpsim.analysis.turn_table)")
-    if ctx.turn_table is not None:
-        agg, how, missing = ctx.turn_table.result()
-    else:
-        agg, how, missing = turn_angle_table(ctx.inputs)
+    agg, how, missing = ctx.turns()
     if agg is None:
         return Section("turn-angle", title, missing=tuple(missing), command=command)
     agg, runs = _default_gains(agg), _default_gains(runs)
@@ -950,12 +957,18 @@ def _default_gains(frame: pl.DataFrame) -> pl.DataFrame:
     return default if default.height else frame
 
 
-def _peer_order(frame: pl.DataFrame) -> pl.DataFrame:
-    """Sorted as the report shows controllers: the paper's two, the other built-ins, then the
-    rest by name; within a controller default, tuned, then the other gain sets."""
+def _controller_rank() -> dict[str, int]:
+    """Position of each controller the report knows: the paper's two, then the other
+    built-ins (others come after, by name)."""
     from wpsim.controllers import BUILTIN
 
-    corder = {c: i for i, c in enumerate(dict.fromkeys([*CONTROLLER_ORDER, *BUILTIN]))}
+    return {c: i for i, c in enumerate(dict.fromkeys([*CONTROLLER_ORDER, *BUILTIN]))}
+
+
+def _peer_order(frame: pl.DataFrame) -> pl.DataFrame:
+    """Sorted as the report shows controllers (:func:`_controller_rank`); within a
+    controller default, tuned, then the other gain sets."""
+    corder = _controller_rank()
     gorder = {"default": 0, "tuned": 1}
     extra = [c for c in ("turn_lo",) if c in frame.columns]
     return (
@@ -1068,9 +1081,7 @@ def _section_peers(ctx: _Context) -> Section:
     )
     tables = [whole_table]
     figures_ = []
-    agg, how, more = (
-        ctx.turn_table.result() if ctx.turn_table is not None else turn_angle_table(ctx.inputs)
-    )
+    agg, how, more = ctx.turns()
     missing += [m for m in more if m not in missing]
     if agg is not None:
         agg = _peer_order(agg).with_columns(
@@ -1395,15 +1406,8 @@ def make_report(
         ]
     missing = tuple(dict.fromkeys(m for s in sections for m in s.missing))  # once each
     n_sweeps, n_tunes = len(inputs.sweeps), len(inputs.tunes)
-    shown = (
-        _peer_order(
-            inputs.runs.select("controller")
-            .unique()
-            .with_columns(pl.lit("default").alias("gain_set"))
-        )["controller"].to_list()
-        if inputs.runs.height
-        else []
-    )
+    rank = _controller_rank()
+    shown = sorted(inputs.runs["controller"].unique(), key=lambda c: (rank.get(c, len(rank)), c))
     others = [c for c in shown if c not in CONTROLLER_ORDER]
     summary = [
         "A benchmark report of waypoint-tracking controllers for a differential-drive robot: the "
