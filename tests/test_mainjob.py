@@ -222,3 +222,13 @@ def test_step_api() -> None:
     assert step.option("--seed") is None
     assert step.command == "wpsim sweep f.toml --out a.mcap --dt=0.01"
     assert Step("tune rpp (peers)", ("tune",)).slug == "tune-rpp-peers"
+
+
+def test_readme_lists_the_main_jobs_steps_in_the_files_order() -> None:
+    """The README's table of the main job's steps names exactly data/main.toml's steps, in its
+    order (the file is the one description; the README must not drift from it)."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split("## What the main job does", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ")][1:]
+    names = tuple(row.split("|")[1].strip() for row in rows)
+    assert names == MainJob.from_toml(MAIN).names

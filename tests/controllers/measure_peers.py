@@ -10,7 +10,7 @@ Paths: ``wpsim.paths.random_polylines(n, np.random.default_rng(seed), paths.SHAR
 controller with all polylines as one batch; the paper's robot (Table II), dt = 10 ms, d_T = 10 mm,
 the default time bound. Columns are means over the robots: eq. 12 (mm), eq. 13 (mm/s), max |T|
 (mm), angular effort Σ|Δω| (rad/s); the time to goal is averaged over the robots that arrived.
-Not a test (pytest does not collect it); the numbers go into the README.
+Not a test (pytest does not collect it); the numbers go into docs/controllers.md.
 """
 
 from __future__ import annotations

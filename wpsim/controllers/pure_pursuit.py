@@ -228,7 +228,7 @@ class RegulatedPurePursuit:
     min_approach_speed = 4 mm/s. On this benchmark the two speed regulations cost eq. 13 and
     buy almost no cross-track error: on 100 sharp-turn polylines, the approach scaling adds
     2.1 mm/s to eq. 13 (8.58 against 6.50 without it) for 0.1 mm less eq. 12; the paper's
-    rule for point "A" would switch both off (see the README section "Other controllers").
+    rule for point "A" would switch both off (see docs/controllers.md).
 
     Attributes:
         velocity_scaled: scale L with the previous speed command (``memory[0]``).

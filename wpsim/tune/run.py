@@ -12,7 +12,7 @@ evaluation (:mod:`wpsim.tune.log`).
 :func:`compare_fronts` compares two controllers' fronts as the paper's Fig. 5 does;
 :func:`seed_spread` says how stable point A is across optimiser seeds.
 
-Choices made here (each measured; see the README's tuning section):
+Choices made here (each measured; see docs/tuning.md):
 
 * ``n_particles`` = :data:`DEFAULT_PARTICLES` = 100, chosen for optimisation quality: on the
   paper's objective (new law, 5 000 evaluations, seeds 0–4; ``python -m bench.bench_tune``)
