@@ -249,6 +249,30 @@ def test_doctor_reports_what_it_should(every_controller: str, tmp_path: Path) ->
     assert doctor.main([str(bad)]) == 1
 
 
+def test_doctor_reports_damage_as_findings_never_a_traceback(
+    every_controller: str, tmp_path: Path
+) -> None:
+    """Truncated and bit-flipped logs make the mcap package's readers raise struct, zstd and
+    value errors; the doctor turns each into an error finding (exit status 1), never a
+    traceback. Every truncation is an error (the footer is gone)."""
+    from wpsim.logs import doctor
+
+    data = Path(every_controller).read_bytes()
+    rng = np.random.default_rng(7)
+    bad = tmp_path / "bad.mcap"
+    for k in range(40):
+        damaged = bytearray(data)
+        if k % 2:
+            damaged = damaged[: int(rng.integers(0, len(data)))]
+        else:
+            damaged[int(rng.integers(0, len(data)))] ^= 1 << int(rng.integers(0, 8))
+        bad.write_bytes(bytes(damaged))
+        diagnosis = doctor.examine(bad)
+        if k % 2:
+            assert diagnosis.errors, k
+        assert doctor.main([str(bad)]) == (0 if diagnosis.ok else 1)
+
+
 def test_uncompressed_chunks_are_checked_by_their_crc(tmp_path: Path) -> None:
     """A chunk that zstd does not shrink is stored as it is ("" compression); wpsim's reader
     checks such a chunk's CRC (a zstd chunk is checked by its frame's checksum)."""

@@ -28,6 +28,7 @@ from __future__ import annotations
 import os
 import sys
 from dataclasses import dataclass, field
+from typing import Any
 
 #: Severities.
 ERROR = "error"
@@ -58,95 +59,141 @@ class Diagnosis:
 
 def examine(path: str | os.PathLike[str]) -> Diagnosis:
     """Check ``path`` (see the module docstring)."""
+    doctor = _Doctor(Diagnosis(os.fspath(path)))
+    with open(doctor.d.path, "rb") as fh:
+        try:
+            doctor.read_records(fh)
+        except _DAMAGE as exc:
+            doctor.d.errors.append(f"reading stopped at byte {doctor.offset}: {_why(exc)}")
+    doctor.finish()
+    return doctor.d
+
+
+#: What the mcap package's readers raise on a damaged file: besides its McapError, the errors of
+#: the struct, zstandard and lz4 calls it makes on lying lengths and corrupt bytes (measured on
+#: truncated and bit-flipped wpsim logs). A damaged file is a finding, never a traceback.
+_DAMAGE = (Exception,)
+
+
+def _why(exc: BaseException) -> str:
+    """The message of ``exc``; named by its type unless it is one of mcap's own reading errors."""
     from mcap.exceptions import McapError
-    from mcap.reader import SeekingReader
-    from mcap.records import (
-        Channel,
-        Chunk,
-        ChunkIndex,
-        DataEnd,
-        Footer,
-        Header,
-        Message,
-        MessageIndex,
-        Schema,
-        Statistics,
-    )
-    from mcap.stream_reader import StreamReader, breakup_chunk
 
-    path = os.fspath(path)
-    d = Diagnosis(path)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    summary_schemas: set[int] = set()
-    summary_channels: set[int] = set()
-    chunk_at: dict[int, tuple[Chunk, int]] = {}  # offset -> (chunk, record length)
-    chunk_channels: dict[int, set[int]] = {}
-    counts: dict[int, int] = {}
-    stats: Statistics | None = None
-    chunk_indexes: list[ChunkIndex] = []
-    in_summary = False
-    latest = 0
-    t_min, t_max = None, 0
-    pending: tuple[Chunk, int] | None = None
-    indexes: dict[int, MessageIndex] = {}
+    if isinstance(exc, (McapError, ValueError, EOFError)):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}"
 
-    def examine_chunk(chunk: Chunk, offset: int, idx: dict[int, MessageIndex]) -> None:
-        nonlocal latest, t_min, t_max
+
+def _record_size(rec: object) -> int:
+    """The bytes of ``rec`` as a record (opcode, length, content), re-serialised."""
+    from mcap.data_stream import RecordBuilder
+
+    builder = RecordBuilder()
+    rec.write(builder)  # type: ignore[attr-defined]
+    return len(builder.end())
+
+
+class _Doctor:
+    """The state of one file's check: what the data section defined, what its chunks held, and
+    what the summary claims. The mcap package's record classes are imported lazily (only the
+    doctor needs them)."""
+
+    def __init__(self, d: Diagnosis) -> None:
+        self.d = d
+        self.schemas: dict[int, Any] = {}
+        self.channels: dict[int, Any] = {}
+        self.summary_schemas: set[int] = set()
+        self.summary_channels: set[int] = set()
+        self.chunk_at: dict[int, tuple[Any, int]] = {}  # offset -> (chunk, record length)
+        self.chunk_channels: dict[int, set[int]] = {}
+        self.counts: dict[int, int] = {}
+        self.stats: Any = None
+        self.chunk_indexes: list[Any] = []
+        self.in_summary = False
+        self.latest = 0
+        self.t_min: int | None = None
+        self.t_max = 0
+        self.pending: tuple[Any, int] | None = None
+        self.indexes: dict[int, Any] = {}
+        self.offset = 8
+        self.data_end = False
+        self.footer = False
+
+    # -- the records in file order ------------------------------------------------------------
+
+    def read_records(self, fh: Any) -> None:
+        from mcap import records as r
+        from mcap.stream_reader import StreamReader
+
+        d = self.d
+        reader = StreamReader(fh, skip_magic=False, emit_chunks=True, validate_crcs=True)
+        for rec in reader.records:
+            size = _record_size(rec)
+            if not isinstance(rec, r.MessageIndex) and self.pending is not None:
+                self.examine_chunk(*self.pending)
+                self.pending = None
+                self.indexes = {}
+            if isinstance(rec, r.Header):
+                if not rec.library:
+                    d.warnings.append("Header.library is empty")
+            elif isinstance(rec, r.Schema):
+                self.add_schema(rec)
+            elif isinstance(rec, r.Channel):
+                self.add_channel(rec)
+            elif isinstance(rec, r.Chunk):
+                self.pending = (rec, self.offset)
+                self.chunk_at[self.offset] = (rec, size)
+            elif isinstance(rec, r.MessageIndex):
+                if rec.channel_id in self.indexes:
+                    d.warnings.append(f"duplicate MessageIndex for channel {rec.channel_id}")
+                self.indexes[rec.channel_id] = rec
+            elif isinstance(rec, r.Message):
+                d.errors.append("a message outside chunks (wpsim writes none)")
+            elif isinstance(rec, r.DataEnd):
+                self.data_end = self.in_summary = True
+                if rec.data_section_crc == 0:
+                    d.warnings.append("DataEnd: data section CRC not computed (0)")
+            elif isinstance(rec, r.ChunkIndex):
+                self.chunk_indexes.append(rec)
+            elif isinstance(rec, r.Statistics):
+                if self.stats is not None:
+                    d.errors.append("two Statistics records")
+                self.stats = rec
+            elif isinstance(rec, r.Footer):
+                self.footer = True
+            self.offset += size
+
+    def examine_chunk(self, chunk: Any, offset: int) -> None:
+        """A chunk's CRC, its records, their MessageIndex entries and its time range."""
+        from mcap import records as r
+        from mcap.stream_reader import breakup_chunk
+
+        d = self.d
         d.chunks += 1
         if chunk.uncompressed_crc == 0:
             d.warnings.append(f"chunk at {offset}: CRC not computed (0)")
         try:
             records = breakup_chunk(chunk, validate_crc=True)
-        except (McapError, ValueError) as exc:
-            d.errors.append(f"chunk at {offset}: {exc}")
+        except _DAMAGE as exc:
+            d.errors.append(f"chunk at {offset}: {_why(exc)}")
             return
-        first, last = None, 0
+        first: int | None = None
+        last = 0
         pos = 0
         used: set[int] = set()
-        from mcap.data_stream import RecordBuilder
-
         for rec in records:
-            builder = RecordBuilder()
-            rec.write(builder)
-            size = len(builder.end())
-            if isinstance(rec, Message):
+            if isinstance(rec, r.Message):
                 used.add(rec.channel_id)
-                channel = channels.get(rec.channel_id)
-                if channel is None:
-                    d.errors.append(f"message on channel {rec.channel_id} before its channel")
-                if rec.log_time < latest:
-                    d.warnings.append(
-                        f"Message.log_time {rec.log_time} on "
-                        f"{channel.topic if channel else rec.channel_id!r} is less than the "
-                        f"latest log time {latest}"
-                    )
-                latest = max(latest, rec.log_time)
+                self.check_message(rec, offset, pos)
                 first = rec.log_time if first is None else min(first, rec.log_time)
                 last = max(last, rec.log_time)
-                d.messages += 1
-                counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
-                mi = idx.get(rec.channel_id)
-                if mi is None:
-                    d.warnings.append(f"chunk at {offset}: no MessageIndex for {rec.channel_id}")
-                else:
-                    entry = dict((o, t) for t, o in mi.records).get(pos)
-                    if entry is None:
-                        d.warnings.append(
-                            f"chunk at {offset}: no MessageIndex entry at offset {pos}"
-                        )
-                    elif entry != rec.log_time:
-                        d.errors.append(
-                            f"chunk at {offset}: MessageIndex entry at {pos} has time "
-                            f"{entry}, the message {rec.log_time}"
-                        )
-            elif isinstance(rec, Schema):
-                add_schema(rec)
-            elif isinstance(rec, Channel):
-                add_channel(rec)
+            elif isinstance(rec, r.Schema):
+                self.add_schema(rec)
+            elif isinstance(rec, r.Channel):
+                self.add_channel(rec)
             else:
                 d.errors.append(f"chunk at {offset}: illegal record {type(rec).__name__}")
-            pos += size
+            pos += _record_size(rec)
         if first is not None:
             if first != chunk.message_start_time:
                 d.errors.append(
@@ -158,141 +205,147 @@ def examine(path: str | os.PathLike[str]) -> Diagnosis:
                     f"chunk at {offset}: message_end_time {chunk.message_end_time} is not "
                     f"the latest message's {last}"
                 )
-            t_min = first if t_min is None else min(t_min, first)
-            t_max = max(t_max, last)
-        chunk_channels[offset] = used
+            self.t_min = first if self.t_min is None else min(self.t_min, first)
+            self.t_max = max(self.t_max, last)
+        self.chunk_channels[offset] = used
 
-    def add_schema(s: Schema) -> None:
+    def check_message(self, rec: Any, offset: int, pos: int) -> None:
+        """A message's channel, time order and MessageIndex entry (``pos``: its offset in the
+        chunk's records)."""
+        d = self.d
+        channel = self.channels.get(rec.channel_id)
+        if channel is None:
+            d.errors.append(f"message on channel {rec.channel_id} before its channel")
+        if rec.log_time < self.latest:
+            d.warnings.append(
+                f"Message.log_time {rec.log_time} on "
+                f"{channel.topic if channel else rec.channel_id!r} is less than the "
+                f"latest log time {self.latest}"
+            )
+        self.latest = max(self.latest, rec.log_time)
+        d.messages += 1
+        self.counts[rec.channel_id] = self.counts.get(rec.channel_id, 0) + 1
+        mi = self.indexes.get(rec.channel_id)
+        if mi is None:
+            d.warnings.append(f"chunk at {offset}: no MessageIndex for {rec.channel_id}")
+            return
+        entry = dict((o, t) for t, o in mi.records).get(pos)
+        if entry is None:
+            d.warnings.append(f"chunk at {offset}: no MessageIndex entry at offset {pos}")
+        elif entry != rec.log_time:
+            d.errors.append(
+                f"chunk at {offset}: MessageIndex entry at {pos} has time "
+                f"{entry}, the message {rec.log_time}"
+            )
+
+    def add_schema(self, s: Any) -> None:
+        d = self.d
         if s.id == 0:
             d.errors.append("schema id 0 is reserved")
-        prev = schemas.get(s.id)
-        if in_summary:
+        prev = self.schemas.get(s.id)
+        if self.in_summary:
             if prev is None:
                 d.errors.append(f"schema {s.id} in the summary is not in the data section")
             elif (prev.name, prev.encoding, prev.data) != (s.name, s.encoding, s.data):
                 d.errors.append(f"schema {s.id} differs between data section and summary")
-            summary_schemas.add(s.id)
+            self.summary_schemas.add(s.id)
             return
         if prev is not None:
             if (prev.name, prev.encoding, prev.data) != (s.name, s.encoding, s.data):
                 d.errors.append(f"two different schemas with id {s.id}")
             else:
                 d.warnings.append(f"duplicate schema record {s.id} in the data section")
-        schemas[s.id] = s
+        self.schemas[s.id] = s
 
-    def add_channel(c: Channel) -> None:
-        prev = channels.get(c.id)
-        if in_summary:
+    def add_channel(self, c: Any) -> None:
+        d = self.d
+        prev = self.channels.get(c.id)
+        if self.in_summary:
             if prev is None:
                 d.errors.append(f"channel {c.id} in the summary is not in the data section")
-            summary_channels.add(c.id)
+            self.summary_channels.add(c.id)
             return
         if prev is not None:
-            if (prev.topic, prev.schema_id, prev.message_encoding, prev.metadata) != (
+            same = (prev.topic, prev.schema_id, prev.message_encoding, prev.metadata) == (
                 c.topic,
                 c.schema_id,
                 c.message_encoding,
                 c.metadata,
-            ):
-                d.errors.append(f"two different channels with id {c.id}")
-            else:
+            )
+            if same:
                 d.warnings.append(f"duplicate channel record {c.id} in the data section")
-        if c.schema_id and c.schema_id not in schemas:
+            else:
+                d.errors.append(f"two different channels with id {c.id}")
+        if c.schema_id and c.schema_id not in self.schemas:
             d.errors.append(f"channel {c.id} uses unknown schema {c.schema_id}")
-        channels[c.id] = c
+        self.channels[c.id] = c
 
-    offset = 8
-    data_end = footer = False
-    from mcap.data_stream import RecordBuilder
+    # -- after the last record ----------------------------------------------------------------
 
-    with open(path, "rb") as fh:
-        try:
-            for rec in StreamReader(
-                fh, skip_magic=False, emit_chunks=True, validate_crcs=True
-            ).records:
-                builder = RecordBuilder()
-                rec.write(builder)
-                size = len(builder.end())
-                if not isinstance(rec, MessageIndex) and pending is not None:
-                    examine_chunk(pending[0], pending[1], indexes)
-                    pending = None
-                    indexes = {}
-                if isinstance(rec, Header):
-                    if not rec.library:
-                        d.warnings.append("Header.library is empty")
-                elif isinstance(rec, Schema):
-                    add_schema(rec)
-                elif isinstance(rec, Channel):
-                    add_channel(rec)
-                elif isinstance(rec, Chunk):
-                    pending = (rec, offset)
-                    chunk_at[offset] = (rec, size)
-                elif isinstance(rec, MessageIndex):
-                    if rec.channel_id in indexes:
-                        d.warnings.append(f"duplicate MessageIndex for channel {rec.channel_id}")
-                    indexes[rec.channel_id] = rec
-                elif isinstance(rec, Message):
-                    d.errors.append("a message outside chunks (wpsim writes none)")
-                elif isinstance(rec, DataEnd):
-                    data_end = True
-                    in_summary = True
-                    if rec.data_section_crc == 0:
-                        d.warnings.append("DataEnd: data section CRC not computed (0)")
-                elif isinstance(rec, ChunkIndex):
-                    chunk_indexes.append(rec)
-                elif isinstance(rec, Statistics):
-                    if stats is not None:
-                        d.errors.append("two Statistics records")
-                    stats = rec
-                elif isinstance(rec, Footer):
-                    footer = True
-                offset += size
-        except (McapError, ValueError, EOFError) as exc:
-            d.errors.append(f"reading stopped at byte {offset}: {exc}")
-    if pending is not None:
-        examine_chunk(pending[0], pending[1], indexes)
-    if not data_end:
-        d.errors.append("no DataEnd record")
-    if not footer:
-        d.errors.append("no Footer record")
-    for ci in chunk_indexes:
-        found = chunk_at.get(ci.chunk_start_offset)
-        if found is None:
-            d.errors.append(f"chunk index points at {ci.chunk_start_offset}: no chunk there")
-            continue
-        chunk, length = found
-        for name, a, b in (
-            ("length", ci.chunk_length, length),
-            ("compression", ci.compression, chunk.compression),
-            ("compressed size", ci.compressed_size, len(chunk.data)),
-            ("uncompressed size", ci.uncompressed_size, chunk.uncompressed_size),
-            ("start time", ci.message_start_time, chunk.message_start_time),
-            ("end time", ci.message_end_time, chunk.message_end_time),
-        ):
-            if a != b:
-                d.errors.append(f"chunk index at {ci.chunk_start_offset}: {name} {a} != {b}")
-        for cid in chunk_channels.get(ci.chunk_start_offset, ()):
-            if cid not in summary_channels:
-                d.errors.append(f"channel {cid} of an indexed chunk is not in the summary")
-            ch = channels.get(cid)
-            if ch is not None and ch.schema_id and ch.schema_id not in summary_schemas:
-                d.errors.append(f"schema {ch.schema_id} of an indexed chunk is not in the summary")
-    if stats is not None:
+    def finish(self) -> None:
+        if self.pending is not None:
+            self.examine_chunk(*self.pending)
+        if not self.data_end:
+            self.d.errors.append("no DataEnd record")
+        if not self.footer:
+            self.d.errors.append("no Footer record")
+        self.check_chunk_indexes()
+        self.check_statistics()
+        self.check_summary()
+
+    def check_chunk_indexes(self) -> None:
+        """Every chunk index matches its chunk; the chunks' channels and schemas are in the
+        summary."""
+        d = self.d
+        for ci in self.chunk_indexes:
+            found = self.chunk_at.get(ci.chunk_start_offset)
+            if found is None:
+                d.errors.append(f"chunk index points at {ci.chunk_start_offset}: no chunk there")
+                continue
+            chunk, length = found
+            for name, a, b in (
+                ("length", ci.chunk_length, length),
+                ("compression", ci.compression, chunk.compression),
+                ("compressed size", ci.compressed_size, len(chunk.data)),
+                ("uncompressed size", ci.uncompressed_size, chunk.uncompressed_size),
+                ("start time", ci.message_start_time, chunk.message_start_time),
+                ("end time", ci.message_end_time, chunk.message_end_time),
+            ):
+                if a != b:
+                    d.errors.append(f"chunk index at {ci.chunk_start_offset}: {name} {a} != {b}")
+            for cid in self.chunk_channels.get(ci.chunk_start_offset, ()):
+                if cid not in self.summary_channels:
+                    d.errors.append(f"channel {cid} of an indexed chunk is not in the summary")
+                ch = self.channels.get(cid)
+                if ch is not None and ch.schema_id and ch.schema_id not in self.summary_schemas:
+                    d.errors.append(
+                        f"schema {ch.schema_id} of an indexed chunk is not in the summary"
+                    )
+
+    def check_statistics(self) -> None:
+        d, stats = self.d, self.stats
+        if stats is None:
+            return
         if stats.message_count != d.messages:
             d.errors.append(f"Statistics: {stats.message_count} messages, found {d.messages}")
-        for cid, n in counts.items():
+        for cid, n in self.counts.items():
             if stats.channel_message_counts.get(cid) != n:
                 d.errors.append(f"Statistics: channel {cid} count differs ({n} found)")
-        if d.messages and (stats.message_start_time, stats.message_end_time) != (t_min, t_max):
+        time_range = (stats.message_start_time, stats.message_end_time)
+        if d.messages and time_range != (self.t_min, self.t_max):
             d.errors.append("Statistics: message time range differs from the messages'")
-    try:  # the summary, through the seeking reader (its summary CRC check included)
-        with open(path, "rb") as fh:
-            summary = SeekingReader(fh, validate_crcs=True).get_summary()
-        if summary is None:
-            d.errors.append("no summary section")
-    except (McapError, ValueError, EOFError) as exc:
-        d.errors.append(f"the summary does not read: {exc}")
-    return d
+
+    def check_summary(self) -> None:
+        """The summary, through the seeking reader (its summary CRC check included)."""
+        from mcap.reader import SeekingReader
+
+        try:
+            with open(self.d.path, "rb") as fh:
+                summary = SeekingReader(fh, validate_crcs=True).get_summary()
+            if summary is None:
+                self.d.errors.append("no summary section")
+        except _DAMAGE as exc:
+            self.d.errors.append(f"the summary does not read: {_why(exc)}")
 
 
 def main(argv: list[str] | None = None) -> int:
