@@ -901,42 +901,24 @@ def _table_order(df: pl.DataFrame) -> pl.DataFrame:
     )
 
 
-def sensitivity(runs: pl.DataFrame) -> Sensitivity:
-    """Table III at every setting of the free choices found in ``runs`` (a sweep log's runs
-    table; see ``data/sweeps/table3-sensitivity.toml``): the 16 numbers per setting, the fit to
-    the paper's values, the paper's conclusion and the complex trajectory's reductions.
-
-    A cell of a setting is the mean over its runs: the runs of that trajectory, controller,
-    reading of the gains, leg (turns), tolerance and dt whose start-heading offset is one of
-    the starts of the setting's spread (:func:`in_spread`). The complex trajectory has no leg:
-    its cells are shared by every leg. A setting needs all 8 cells.
-
-    Raises:
-        ValueError: ``runs`` hold no run of Table III's trajectories at the paper's gains
-            (read in mm or m), or no spread level (no run from the unperturbed start).
-    """
-    part = sensitivity_runs(runs)
-    if part.height == 0:
-        raise ValueError(
-            "no runs of Table III's trajectories with the paper's gains (read in mm or m)"
-        )
-    offsets = part["heading_offset"].to_numpy()
-    levels = spread_levels(offsets)
-    if not levels:
-        raise ValueError("no run starts from the unperturbed heading: no spread level")
+def _sensitivity_cells(
+    part: pl.DataFrame, offsets: np.ndarray, levels: Sequence[float]
+) -> pl.DataFrame:
+    """One row per Table III cell and setting (spread included): each metric's mean, min and max
+    over the cell's runs, its run and arrival counts. The complex trajectory has no leg: its
+    cells are repeated for every leg found."""
     frames = []
     for s in levels:
         mask = in_spread(offsets, s)
         frames.append(part.filter(pl.Series(mask)).with_columns(pl.lit(s).alias("spread")))
     long = pl.concat(frames)
     legs = sorted(v for v in long["leg"].unique().to_list() if v is not None)
-    metrics = list(METRICS)
     cells = long.group_by(
         "scenario", "controller", "gains_read", "leg", "tolerance", "dt", "spread"
     ).agg(
         *[
             e
-            for m in metrics
+            for m in METRICS
             for e in (
                 pl.col(m).mean().alias(f"{m}"),
                 pl.col(m).min().alias(f"{m}_lo"),
@@ -950,6 +932,13 @@ def sensitivity(runs: pl.DataFrame) -> Sensitivity:
         shared = cells.filter(pl.col("leg").is_null()).drop("leg")
         shared = shared.join(pl.DataFrame({"leg": legs}), how="cross")
         cells = pl.concat([cells.filter(pl.col("leg").is_not_null()), shared.select(cells.columns)])
+    return cells
+
+
+def _sensitivity_numbers(cells: pl.DataFrame) -> pl.DataFrame:
+    """``cells`` in long form, one row per number (metric) beside the paper's value and the log
+    of their ratio (null where either is not positive)."""
+    metrics = list(METRICS)
     paper = pl.DataFrame(
         [
             (sc, c, m, PAPER_TABLE3[sc][c][j])
@@ -975,16 +964,20 @@ def sensitivity(runs: pl.DataFrame) -> Sensitivity:
             for m in metrics
         ]
     ).join(paper, on=["scenario", "controller", "metric"], how="left")
-    numbers = numbers.with_columns(
+    return numbers.with_columns(
         pl.when((pl.col("value") > 0) & (pl.col("paper") > 0))
         .then((pl.col("value") / pl.col("paper")).log())
         .otherwise(None)
         .alias("log_ratio")
     )
-    n_numbers = len(PAPER_TABLE3) * len(CONTROLLERS) * len(metrics)
-    axes = list(SETTING_AXES)
-    comparisons = (
-        numbers.group_by(*axes, "scenario", "metric")
+
+
+def _sensitivity_comparisons(numbers: pl.DataFrame) -> pl.DataFrame:
+    """Per setting, trajectory and metric: the standard and new laws' values and whether the new
+    one is lower (the paper's conclusion), with the run and arrival counts (``_runs``,
+    ``_arr``)."""
+    return (
+        numbers.group_by(*SETTING_AXES, "scenario", "metric")
         .agg(
             pl.col("value").filter(pl.col("controller") == "standard").first().alias("standard"),
             pl.col("value").filter(pl.col("controller") == "new").first().alias("new"),
@@ -994,12 +987,17 @@ def sensitivity(runs: pl.DataFrame) -> Sensitivity:
         .filter(pl.col("standard").is_not_null() & pl.col("new").is_not_null())
         .with_columns((pl.col("new") < pl.col("standard")).alias("new_lower"))
     )
+
+
+def _complex_reductions(comparisons: pl.DataFrame) -> pl.DataFrame:
+    """Per setting: the complex trajectory's reductions of eq. 12 and eq. 13 by the new law (%,
+    the paper's 19.5 and 11) and whether all its runs arrived."""
     complex_ = comparisons.filter(pl.col("scenario") == "complex")
-    red = (
+    return (
         complex_.with_columns(
             (100.0 * (pl.col("standard") - pl.col("new")) / pl.col("standard")).alias("_red")
         )
-        .group_by(axes)
+        .group_by(list(SETTING_AXES))
         .agg(
             pl.col("_red")
             .filter(pl.col("metric") == "mean_cross_track")
@@ -1012,8 +1010,16 @@ def sensitivity(runs: pl.DataFrame) -> Sensitivity:
             (pl.col("_arr") == pl.col("_runs")).all().alias("complex_arrived"),
         )
     )
+
+
+def _sensitivity_settings(numbers: pl.DataFrame, comparisons: pl.DataFrame) -> pl.DataFrame:
+    """One row per setting with all of Table III's numbers: the fit (residual: RMS of the log
+    ratios; factor: its exp), the numbers within :data:`MATCH_FACTOR`, arrival, the paper's
+    conclusion and the complex trajectory's reductions."""
+    axes = list(SETTING_AXES)
+    n_numbers = len(PAPER_TABLE3) * len(CONTROLLERS) * len(METRICS)
     log_match = math.log(MATCH_FACTOR) + 1e-12
-    settings = (
+    return (
         numbers.group_by(axes)
         .agg(
             pl.len().alias("n_numbers"),
@@ -1040,11 +1046,40 @@ def sensitivity(runs: pl.DataFrame) -> Sensitivity:
             how="left",
             nulls_equal=True,
         )
-        .join(red, on=axes, how="left", nulls_equal=True)
+        .join(_complex_reductions(comparisons), on=axes, how="left", nulls_equal=True)
         .with_columns(pl.col("residual").exp().alias("factor"))
         .drop("_bad", "n_numbers")
         .sort(*axes)
     )
+
+
+def sensitivity(runs: pl.DataFrame) -> Sensitivity:
+    """Table III at every setting of the free choices found in ``runs`` (a sweep log's runs
+    table; see ``data/sweeps/table3-sensitivity.toml``): the 16 numbers per setting, the fit to
+    the paper's values, the paper's conclusion and the complex trajectory's reductions.
+
+    A cell of a setting is the mean over its runs: the runs of that trajectory, controller,
+    reading of the gains, leg (turns), tolerance and dt whose start-heading offset is one of
+    the starts of the setting's spread (:func:`in_spread`). The complex trajectory has no leg:
+    its cells are shared by every leg. A setting needs all 8 cells.
+
+    Raises:
+        ValueError: ``runs`` hold no run of Table III's trajectories at the paper's gains
+            (read in mm or m), or no spread level (no run from the unperturbed start).
+    """
+    part = sensitivity_runs(runs)
+    if part.height == 0:
+        raise ValueError(
+            "no runs of Table III's trajectories with the paper's gains (read in mm or m)"
+        )
+    offsets = part["heading_offset"].to_numpy()
+    levels = spread_levels(offsets)
+    if not levels:
+        raise ValueError("no run starts from the unperturbed heading: no spread level")
+    numbers = _sensitivity_numbers(_sensitivity_cells(part, offsets, levels))
+    axes = list(SETTING_AXES)
+    comparisons = _sensitivity_comparisons(numbers)
+    settings = _sensitivity_settings(numbers, comparisons)
     kept = settings.select(axes)
     numbers = numbers.join(kept, on=axes, how="semi", nulls_equal=True)
     comparisons = comparisons.join(kept, on=axes, how="semi", nulls_equal=True).drop(
