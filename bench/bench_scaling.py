@@ -28,7 +28,7 @@ Each benchmark records in ``extra_info``: ``sweep``, ``n_robots``, ``leg_mm``, `
 
 The simulator sweep also records ``speedup`` against the scalar reference (tests/reference.py),
 timed with the same clock right after each benchmark's rounds: a ratio of two times measured
-together, which the regression gate trusts on a busy machine. ``python -m wpsim.perf fit`` fits
+together, which the regression gate trusts on a busy machine. ``python -m bench.track fit`` fits
 ``time = a + b·robot_steps`` to these.
 
 Under ``--benchmark-disable`` (``nox -s tests``) each benchmark runs once, untimed, on at most

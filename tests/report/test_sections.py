@@ -129,3 +129,11 @@ def test_main_job_without_its_file_says_where_it_is(tmp_path) -> None:
     job = jobs.main_job(tmp_path / "main.toml")
     assert "main.toml of a wpsim checkout" in job.sweep_paper
     assert job.reproduce == "nox -s reproduce"
+
+
+def test_report_help_names_every_section_in_order() -> None:
+    """``wpsim report --help`` lists the registry's sections, in the report's order."""
+    from wpsim.commands.report import SECTION_NAMES
+    from wpsim.report.sections import SECTIONS
+
+    assert tuple(m.__name__.rsplit(".", 1)[1] for m in SECTIONS) == SECTION_NAMES

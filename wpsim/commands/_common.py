@@ -175,8 +175,12 @@ def add_settings_options(
     dt_list: bool = False,
     dt_default: float | tuple[float, ...] | None = None,
     unset: bool = False,
+    t_max_default: str | None = None,
 ) -> None:
     """Add ``--dt``, ``--tolerance``, ``--t-max`` and ``--integrator``.
+
+    ``t_max_default`` states the default time limit in ``--t-max``'s help where a command's
+    differs from the simulator's (a tuning's).
 
     With ``dt_list=True``, ``--dt`` takes comma-separated values and ``args.dt`` is a tuple (s);
     build one :class:`SimSettings` per value with ``settings_from_args(args, dt=value)``.
@@ -216,8 +220,12 @@ def add_settings_options(
         type=positive_float,
         default=None,
         metavar="S",
-        help=f"time limit per run, s (default {defaults.TIME_FACTOR:g} x path length / v_r + "
-        f"{defaults.TIME_SLACK:g} s)",
+        help="time limit per run, s (default "
+        + (
+            t_max_default
+            or f"{defaults.TIME_FACTOR:g} x path length / v_r + {defaults.TIME_SLACK:g} s"
+        )
+        + ")",
     )
     group.add_argument(
         "--integrator",

@@ -20,6 +20,25 @@ import time
 from wpsim.cli import UsageError
 from wpsim.progress import Progress
 
+#: The report's sections, as ``wpsim report --help`` names them: the modules of
+#: :data:`wpsim.report.sections.SECTIONS`, in order (importing them here would load matplotlib
+#: for every command; tests/report/test_sections.py checks the two agree).
+SECTION_NAMES = (
+    "table3",
+    "sensitivity",
+    "fig2",
+    "fig5",
+    "optimisers",
+    "fig6",
+    "fig7",
+    "turn_angle",
+    "max_t",
+    "peers",
+    "zoom",
+    "robust",
+    "performance",
+)
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -27,8 +46,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="build an HTML and Markdown report from sweep and tuning logs",
         description="Build reports/<name>/index.html and reports/<name>/README.md, with figures "
         "as PNG and SVG, from wpsim sweep logs (wpsim sweep) and tuning logs (wpsim tune), "
-        "without simulating: Table III beside the paper's, the paper's Fig. 2, 5, 6 and 7, errors "
-        "against turn angle, the distribution of max |T|, a corner zoom and the robust tuning.",
+        "without simulating. Its sections, in order (one module each in "
+        "wpsim/report/sections/): " + ", ".join(SECTION_NAMES) + ". A section whose logs are not "
+        "given says which command makes them.",
     )
     parser.add_argument(
         "logs",

@@ -61,8 +61,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="simulate many runs and log them all to one MCAP file",
         description="Simulate scenarios x controllers x gain sets (x seeds of random polylines, "
         "leg lengths, time steps, tolerances, start-heading offsets) in batches and log every "
-        "run — its configuration, "
-        "full per-step trace and metrics — to one MCAP file, with Foxglove topics. A sweep file "
+        "run — its configuration, per-step trace (see --trace), per-leg statistics and "
+        "metrics — to one MCAP file, with Foxglove topics. A sweep file "
         "(TOML) uses the flag names as keys; flags override it.",
     )
     add_options(parser)
@@ -110,7 +110,7 @@ def add_options(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="N",
         help=f"zstd level of the log's chunks (default {ZSTD_LEVEL}: zstd's fast mode, "
-        "which compresses and decompresses about twice as fast as level 1 for ~8 %% larger "
+        "which compresses and decompresses about twice as fast as level 1 for ~14 %% larger "
         "files)",
     )
     out.add_argument(

@@ -1,6 +1,6 @@
 """``wpsim tune``: tune a controller's gains with a multi-objective particle swarm (Sec. III).
 
-The swarm is SMPSO (Nebro et al. 2009) with 1 000 particles × 5 iterations unless told
+The swarm is SMPSO (Nebro et al. 2009) with 100 particles × 50 iterations unless told
 otherwise; ``--preset paper`` (= ``--algorithm mopso --particles 100``) runs the paper's setting,
 MOPSO of Coello Coello, Pulido & Lechuga (2004) for 5 000 evaluations; ``--algorithm`` also takes
 omopso and random (plain random search). ``--compare-algorithms`` tunes with several of them at
@@ -163,7 +163,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     _add_optimiser_options(parser.add_argument_group("optimiser"))
     _add_path_options(parser)
-    _common.add_settings_options(parser, unset=True)
+    _common.add_settings_options(
+        parser, unset=True, t_max_default=f"{TUNE_TIME_FACTOR:g} x the longest path / v_r"
+    )
     _common.add_robot_option(parser, unset=True)
     _add_output_options(parser.add_argument_group("output"))
     parser.set_defaults(func=run)

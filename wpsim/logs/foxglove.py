@@ -3,7 +3,7 @@
 Per simulation batch b (each batch on its own stretch of the log's time line, after the batch
 before it; a run's poses are at its own window, ``log_start`` … ``log_end`` of the runs table):
 
-- ``/foxglove/batch<b>/paths`` — ``foxglove.SceneUpdate``, one message at log time 0: one
+- ``/foxglove/batch<b>/paths`` — ``foxglove.SceneUpdate``, one message at the batch's start: one
   ``SceneEntity`` per run (id ``run-<id>``) holding a ``LinePrimitive`` line strip through the
   reference waypoints, colored by controller, with the run's scenario and controller as entity
   metadata.

@@ -12,9 +12,10 @@ the bytes, are framed here so their payloads are never copied into an intermedia
 Compression runs on a pool of :data:`COMPRESS_THREADS` threads (zstd releases the GIL) and
 all file writes on one more thread, in submission order: the simulation thread only frames
 messages. A chunk's parts are gathered into a reused buffer and compressed in one call (zstd level
--1 by default, with the frame's content checksum, so a damaged chunk fails to decompress instead
-of yielding wrong numbers); the MCAP chunk CRC is left 0 ("not computed", as the specification
-allows), leaving the CPU to compression. Each chunk is flushed to the OS as soon as it is
+:data:`ZSTD_LEVEL` by default, with the frame's content checksum, so a damaged chunk fails to
+decompress instead of yielding wrong numbers), and each chunk's CRC-32 of its records is computed
+beside it (zlib, 3.5 GB/s), as is the data section's, so any MCAP reader can validate them.
+Each chunk is flushed to the OS as soon as it is
 written, so a process killed at any moment leaves every completed chunk readable.
 
 Reader (:func:`open_mcap`). A complete file is read through its summary (chunk indexes say which

@@ -1,6 +1,6 @@
 """Beyond the paper: eq. 12 (mm) and eq. 13 (mm/s) per turn against the turn angle, per
-controller at its default gains, from the random sweep's traces
-(:func:`wpsim.analysis.turn_table`)."""
+controller at its default gains, from the random sweep's per-leg statistics (the log's
+``/wpsim/legs``, never the trace; :func:`wpsim.analysis.turn_table`)."""
 
 from __future__ import annotations
 
