@@ -230,7 +230,7 @@ def test_task_overhead(benchmark, clusters, timed: bool, tmp_path: Path) -> None
     for i in range(10 if timed else 2):
         d = tmp_path / f"fixed{i}"
         writer = ManifestWriter.start(str(d), name="x", shards=1, runs=1, metadata={})
-        task = ShardTask(0, (cfg.runs()[0],), cfg, {}, str(d), writer.token, threads=1)
+        task = ShardTask(0, (cfg.runs()[0],), cfg, {}, str(d), writer.token)
         t0 = time.perf_counter()
         run_shard(task)
         shard_walls.append(time.perf_counter() - t0)

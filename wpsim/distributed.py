@@ -7,11 +7,11 @@ choices, given as flags (``wpsim sweep|tune|reproduce``), file keys (``workers``
 ``scheduler``) or :class:`Engine` in the Python API:
 
 - nothing given (``Engine()``): every core of this machine, the way that measures fastest for
-  the job (:func:`sweep_choice`): in this process with the simulator's threads, or a
-  ``LocalCluster`` of one worker process per core;
+  the job (:func:`sweep_choice`): in this process, or a ``LocalCluster`` of one worker process
+  per core;
 - ``workers = N`` (``--workers N``): a ``LocalCluster`` of N worker processes, one task
-  thread each (a task's simulation runs on 1 thread, 2 for a logged sweep:
-  :data:`wpsim.sweep.WORKER_THREADS_LOGGED`);
+  thread each (a sweep task's simulation runs on 1 kernel thread, as in-process:
+  :data:`wpsim.sweep.SIM_THREADS`, one kernel clock for the log's time line);
 - ``scheduler = ADDRESS`` (``--scheduler tcp://host:8786``): an existing Dask cluster (started
   by hand with ``dask scheduler`` / ``dask worker``, by dask-jobqueue on SLURM or PBS, or by
   dask-kubernetes). Its workers need wpsim (and any ``module:Class`` controller) installed, and
@@ -387,8 +387,9 @@ class Choice:
 
 #: Share of a logged sweep's in-process wall time that a warm LocalCluster of one worker per
 #: core saves on 2 cores: median of 24 measurements (3 624 logged runs, load average 4-8 from
-#: other jobs) of warm 2-worker / in-process wall time = 0.68 (then with 1 simulator thread per
-#: task; 2 are faster still, :data:`wpsim.sweep.WORKER_THREADS_LOGGED`).
+#: other jobs) of warm 2-worker / in-process wall time = 0.68 (log format 1, the in-process
+#: sweep then on 2 simulator threads; with format 2 both run 1 kernel thread, so the share saved
+#: is larger: this is a lower bound).
 CLUSTER_GAIN = 0.3
 
 

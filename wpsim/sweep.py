@@ -1,25 +1,34 @@
 """Sweeps: many runs, simulated in batches and logged to one MCAP file.
 
-A sweep is the product scenarios (× seeds for random polylines) × controllers × gain sets ×
-time steps × start-heading offsets. :class:`SweepConfig` describes it and reads itself from a
+A sweep is the product scenarios (× seeds for random polylines, × leg lengths for the turn
+trajectories) × controllers × gain sets × time steps × waypoint tolerances × start-heading
+offsets. :class:`SweepConfig` describes it and reads itself from a
 sweep file (:meth:`SweepConfig.from_toml`; the keys, :class:`SweepKeys`, are the flags of
 ``wpsim sweep`` without the dashes, see :mod:`wpsim.commands.sweep`), :meth:`SweepConfig.cost`
 estimates what it would cost (:mod:`wpsim.budget`), :meth:`SweepConfig.runs` lists the runs with
 their ids, and :func:`run_sweep` simulates them — one :func:`wpsim.sim.simulate` call per
-batch (:func:`plan`: runs sharing a controller and a time step, at most ``batch_size`` and
-about :data:`TASK_SECONDS` of work, fixed by the sweep file alone) — and logs everything with
-:class:`wpsim.logs.SweepLog`: into one ``.mcap`` file in this process, or as one shard per
-batch into a directory (:mod:`wpsim.logs.shards`), in this process or on a Dask cluster
-(:mod:`wpsim.distributed`, keys ``workers`` and ``scheduler``). Runs, numbers and tables are
-the same bit for bit whichever way.
+batch (:func:`plan`: runs sharing a controller, a time step and a tolerance, at most
+``batch_size`` and about :data:`TASK_SECONDS` of work, fixed by the sweep file alone) — and logs
+everything with :class:`wpsim.logs.SweepLog`: into one ``.mcap`` file in this process, or as one
+shard per batch into a directory (:mod:`wpsim.logs.shards`), in this process or on a Dask
+cluster (:mod:`wpsim.distributed`, keys ``workers`` and ``scheduler``). Runs, numbers and tables
+are the same bit for bit whichever way.
 
 Scenario names: ``paper`` (the paper's four trajectories: ``turn-45``, ``turn-90``,
-``turn-135``, ``complex``), ``turn-<deg>`` (a turn of <deg> degrees, legs of ``leg`` mm),
+``turn-135`` with legs of ``leg`` mm, and ``complex``), ``turn-<deg>`` (a turn of <deg> degrees,
+legs of ``leg`` mm),
 ``complex``, ``random`` (one random polyline per seed, drawn from ``spec`` with
 ``numpy.random.default_rng(seed)``, named ``random-seed<seed>`` as ``wpsim run --scenario random
 --seed <seed>`` names it), and CSV files given by ``waypoints`` (scenario = file stem).
 
 Every run starts on its first waypoint facing the second, turned by its heading offset (rad).
+
+``leg`` and ``tolerance`` take one value or a list, like ``dt``: each turn trajectory is drawn
+once per leg length (the complex trajectory, random polylines and CSV files have no leg and are
+drawn once), and every run is repeated at each tolerance. With one leg length a turn's path is
+named like its scenario (``turn-45``); with several, the path name carries the leg
+(``turn-45-leg250``) while the scenario stays ``turn-45``. A run's leg is in its log either way:
+its waypoints (``waypoints_x``, ``waypoints_y``) and ``path_length`` (twice the leg).
 """
 
 from __future__ import annotations
@@ -41,11 +50,13 @@ from wpsim import budget, configfile, controllers, defaults, distributed, paths
 from wpsim.controllers import compiled_law
 from wpsim.errors import Pose
 from wpsim.kernel import engine as kernel
+from wpsim.logs import robot_fields
 from wpsim.logs.mcapio import ZSTD_LEVEL
+from wpsim.logs.schemas import trace_mode
 from wpsim.metrics import RunMetrics
 from wpsim.paths import PathBatch, Polyline, RandomPolylineSpec
 from wpsim.progress import Progress
-from wpsim.robot import PRESETS
+from wpsim.robot import PRESETS, Robot
 from wpsim.sim import INTEGRATORS, SimSettings, simulate
 
 if TYPE_CHECKING:
@@ -71,6 +82,7 @@ class RunSpec:
         seed: generator seed of a random polyline, else None.
         dt: time step, s.
         heading_offset: start heading minus the first segment's heading, rad.
+        tolerance: waypoint tolerance d_T of eq. 11, mm.
         gain_set: where the gains come from: ``default`` (the controller's documented
             defaults), ``tuned`` (point A of a tuning summary, :attr:`SweepConfig.tuned`) or
             ``custom`` (listed in :attr:`SweepConfig.gains`; ``custom 1``, ``custom 2``, … when
@@ -86,6 +98,7 @@ class RunSpec:
     dt: float
     heading_offset: float
     gain_set: str = "default"
+    tolerance: float = defaults.TOLERANCE
 
 
 @dataclass(frozen=True, slots=True)
@@ -223,6 +236,11 @@ def random_spec(
     return spec, base_name if spec == base else f"{base_name} (modified)"
 
 
+def _trace(value: object) -> str:
+    """``trace``: "full", "every:K", "none", or true/false (full/none)."""
+    return trace_mode(value)[0]
+
+
 def _whole_at_least_1(value: object) -> int:
     return configfile.whole(value, 1)
 
@@ -245,7 +263,7 @@ class SweepKeys:
 
     out: str | None = None
     name: str | None = None
-    trace: bool | None = None
+    trace: str | None = None
     pose_rate: float | None = None
     zstd_level: int | None = None
     scenarios: tuple[str, ...] | None = None
@@ -258,10 +276,10 @@ class SweepKeys:
     n_waypoints: tuple[float, ...] | None = None
     segment_length: tuple[float, ...] | None = None
     turn_range: tuple[float, ...] | None = None
-    leg: float | None = None
+    leg: tuple[float, ...] | None = None
     heading_offsets: tuple[float, ...] | None = None
     dt: tuple[float, ...] | None = None
-    tolerance: float | None = None
+    tolerance: tuple[float, ...] | None = None
     t_max: float | None = None
     integrator: str | None = None
     robot: str | None = None
@@ -287,7 +305,7 @@ class SweepKeys:
         return cls(
             out=t.get("out", c.text),
             name=t.get("name", c.text),
-            trace=t.get("trace", c.boolean),
+            trace=t.get("trace", _trace),
             pose_rate=t.get("pose-rate", c.nonnegative),
             zstd_level=t.get("zstd-level", _whole),
             scenarios=t.get("scenarios", c.names),
@@ -300,10 +318,10 @@ class SweepKeys:
             n_waypoints=t.get("n-waypoints", two),
             segment_length=t.get("segment-length", two),
             turn_range=t.get("turn-range", two),
-            leg=t.get("leg", c.positive),
+            leg=t.get("leg", c.positive_floats),
             heading_offsets=t.get("heading-offsets", c.floats),
             dt=t.get("dt", c.positive_floats),
-            tolerance=t.get("tolerance", c.positive),
+            tolerance=t.get("tolerance", c.positive_floats),
             t_max=t.get("t-max", c.positive),
             integrator=t.get("integrator", c.choice(INTEGRATORS)),
             robot=t.get("robot", c.choice(sorted(PRESETS))),
@@ -381,15 +399,15 @@ class SweepKeys:
             seeds=self.seeds or (),
             spec=spec,
             spec_name=spec_name,
-            leg=defaults.TURN_LEG if self.leg is None else self.leg,
+            legs=(defaults.TURN_LEG,) if self.leg is None else self.leg,
             dts=(defaults.DT,) if self.dt is None else self.dt,
             heading_offsets=(0.0,) if self.heading_offsets is None else self.heading_offsets,
-            tolerance=defaults.TOLERANCE if self.tolerance is None else self.tolerance,
+            tolerances=(defaults.TOLERANCE,) if self.tolerance is None else self.tolerance,
             t_max=self.t_max,
             integrator=defaults.INTEGRATOR if self.integrator is None else self.integrator,
             robot="paper" if self.robot is None else self.robot,
             batch_size=DEFAULT_BATCH_SIZE if self.batch_size is None else self.batch_size,
-            trace=True if self.trace is None else self.trace,
+            trace="full" if self.trace is None else self.trace,
             pose_rate=10.0 if self.pose_rate is None else self.pose_rate,
             zstd_level=ZSTD_LEVEL if self.zstd_level is None else self.zstd_level,
             out=self.out,
@@ -418,13 +436,17 @@ class SweepConfig:
         seeds: seeds of the ``random`` scenario: a range (kept lazy, so that counting a huge
             one costs nothing) or a tuple; consecutive seeds are stored as a range.
         spec: distribution of random polylines; spec_name is how it was chosen (for the log).
-        leg: leg length of ``turn-<deg>`` scenarios, mm.
-        dts: time steps, s; every run is repeated at each.
+        legs: leg lengths of the turn trajectories (``turn-<deg>`` and the turns of ``paper``),
+            mm; each turn is drawn once per leg length (key ``leg``).
+        dts: time steps, s; every run is repeated at each (key ``dt``).
         heading_offsets: start-heading offsets, rad; every run is repeated at each.
-        tolerance, t_max, integrator: simulation settings (see :class:`wpsim.sim.SimSettings`).
+        tolerances: waypoint tolerances d_T of eq. 11, mm; every run is repeated at each (key
+            ``tolerance``).
+        t_max, integrator: simulation settings (see :class:`wpsim.sim.SimSettings`).
         robot: a key of :data:`wpsim.robot.PRESETS`.
         batch_size: runs per simulation batch (lanes of one :func:`~wpsim.sim.simulate`).
-        trace: log the full per-step trace.
+        trace: the trace logged: ``"full"`` (every step), ``"every:K"`` (every K-th step of
+            each run) or ``"none"`` (legs, metrics and poses only); True/False mean full/none.
         pose_rate: rate of the Foxglove pose topics, Hz of simulation time (0: none).
         zstd_level: zstd level of the log's chunks.
         out: the log file; None for :attr:`output`'s default. Not part of the log's recorded
@@ -446,15 +468,15 @@ class SweepConfig:
     seeds: Seeds = ()
     spec: RandomPolylineSpec = field(default=paths.SHARP)
     spec_name: str = "sharp"
-    leg: float = defaults.TURN_LEG
+    legs: tuple[float, ...] = (defaults.TURN_LEG,)
     dts: tuple[float, ...] = (defaults.DT,)
     heading_offsets: tuple[float, ...] = (0.0,)
-    tolerance: float = defaults.TOLERANCE
+    tolerances: tuple[float, ...] = (defaults.TOLERANCE,)
     t_max: float | None = None
     integrator: str = defaults.INTEGRATOR
     robot: str = "paper"
     batch_size: int = DEFAULT_BATCH_SIZE
-    trace: bool = True
+    trace: str = "full"
     pose_rate: float = 10.0
     zstd_level: int = ZSTD_LEVEL
     out: str | None = None
@@ -464,6 +486,7 @@ class SweepConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seeds", _canonical_seeds(self.seeds))
+        object.__setattr__(self, "trace", trace_mode(self.trace)[0])  # ValueError if bad
         self.engine  # noqa: B018 (checks workers and scheduler)
         self._check_paths()
         self._check_controllers()
@@ -479,14 +502,21 @@ class SweepConfig:
             raise ValueError(f"batch-size must be an integer >= 1, got {self.batch_size!r}")
         if not (math.isfinite(self.pose_rate) and self.pose_rate >= 0):
             raise ValueError(f"pose-rate must be a number >= 0 Hz, got {self.pose_rate}")
-        if not (math.isfinite(self.leg) and self.leg > 0):
-            raise ValueError(f"leg must be a number > 0 mm, got {self.leg}")
+        if not self.legs or not all(math.isfinite(v) and v > 0 for v in self.legs):
+            raise ValueError(f"leg must be one or more numbers > 0 mm, got {self.legs}")
+        if len(set(self.legs)) != len(self.legs):
+            raise ValueError(f"leg: a leg length is listed twice: {self.legs}")
+        if not self.tolerances:
+            raise ValueError("tolerance: give at least one waypoint tolerance (mm)")
+        if len(set(self.tolerances)) != len(self.tolerances):
+            raise ValueError(f"tolerance: a tolerance is listed twice: {self.tolerances}")
         if not -7 <= self.zstd_level <= 22:
             raise ValueError(f"zstd-level must be in -7 … 22, got {self.zstd_level}")
         if self.out is not None and not (isinstance(self.out, str) and self.out):
             raise ValueError(f"out must be a file or directory name, got {self.out!r}")
         for d in self.dts:
-            self.settings(d)  # checks tolerance, t_max, integrator
+            for tol in self.tolerances:
+                self.settings(d, tol)  # checks tolerance, t_max, integrator
         for file in self.waypoints:
             if not os.path.isfile(file):
                 raise ValueError(f"waypoints: file {file!r} does not exist")
@@ -599,10 +629,12 @@ class SweepConfig:
             "tuned": [t.source for t in self.tuned],
             "seeds": seeds,
             "spec": base,
-            "leg": self.leg,
+            # one value is written as a number (the file format before leg and tolerance were
+            # lists, and what a log of such a sweep records), several as a list
+            "leg": self.legs[0] if len(self.legs) == 1 else list(self.legs),
             "dt": list(self.dts),
             "heading-offsets": list(self.heading_offsets),
-            "tolerance": self.tolerance,
+            "tolerance": self.tolerances[0] if len(self.tolerances) == 1 else list(self.tolerances),
             "t-max": self.t_max,
             "integrator": self.integrator,
             "robot": self.robot,
@@ -650,17 +682,36 @@ class SweepConfig:
         """Where the sweep runs (:mod:`wpsim.distributed`)."""
         return distributed.Engine(workers=self.workers, scheduler=self.scheduler)
 
-    def settings(self, dt: float) -> SimSettings:
+    def settings(self, dt: float, tolerance: float | None = None) -> SimSettings:
+        """The simulation settings of the runs at time step ``dt`` (s) and waypoint tolerance
+        ``tolerance`` (mm; may be left out when the sweep has one)."""
+        if tolerance is None:
+            if len(self.tolerances) != 1:
+                raise ValueError(f"the sweep has {len(self.tolerances)} tolerances: say which one")
+            tolerance = self.tolerances[0]
         return SimSettings(
-            dt=float(dt), tolerance=self.tolerance, t_max=self.t_max, integrator=self.integrator
+            dt=float(dt), tolerance=float(tolerance), t_max=self.t_max, integrator=self.integrator
         )
+
+    def _turns(self, turns_deg: Sequence[float]) -> list[tuple[str, Polyline, int | None]]:
+        """(scenario, polyline, None) of the turns ``turns_deg`` (degrees) at every leg length,
+        leg by leg; the path is named ``turn-<deg>-leg<mm>`` when there are several legs."""
+        out: list[tuple[str, Polyline, int | None]] = []
+        for leg in self.legs:
+            for deg in turns_deg:
+                p = paths.turn(deg, leg=leg)
+                if len(self.legs) > 1:
+                    p = Polyline(p.waypoints, name=f"{p.name}-leg{leg:g}")
+                out.append((f"turn-{deg:g}", p, None))
+        return out
 
     def polylines(self) -> list[tuple[str, Polyline, int | None]]:
         """(scenario, polyline, seed) of every path of the sweep, in order."""
         out: list[tuple[str, Polyline, int | None]] = []
         for s in self.scenarios:
-            if s == "paper":
-                out += [(p.name, p, None) for p in paths.paper_scenarios()]
+            if s == "paper":  # the turns of paths.paper_scenarios() at every leg, then complex
+                out += self._turns(defaults.PAPER_TURNS_DEG)
+                out.append(("complex", paths.complex_trajectory(), None))
             elif s == "complex":
                 out.append(("complex", paths.complex_trajectory(), None))
             elif s == "random":
@@ -668,8 +719,7 @@ class SweepConfig:
                     (p,) = paths.random_polylines(1, np.random.default_rng(seed), self.spec)
                     out.append(("random", Polyline(p.waypoints, name=f"random-seed{seed}"), seed))
             else:
-                p = paths.turn(_turn_deg(s, math.nan), leg=self.leg)
-                out.append((p.name, p, None))
+                out += self._turns([_turn_deg(s, math.nan)])
         for file in self.waypoints:
             stem = os.path.splitext(os.path.basename(file))[0]
             p = paths.read_waypoints_csv(file)
@@ -693,29 +743,39 @@ class SweepConfig:
         return tuple(sets)
 
     def runs(self) -> list[RunSpec]:
-        """Every run: for each path, controller, gain set, dt and heading offset, in order."""
+        """Every run: for each path, controller, gain set, dt, tolerance and heading offset,
+        in order."""
         out: list[RunSpec] = []
         for scenario, poly, seed in self.polylines():
             for ctrl in self.controllers:
                 for label, g in self.gain_sets(ctrl):
                     for dt in self.dts:
-                        for off in self.heading_offsets:
-                            out.append(
-                                RunSpec(len(out), scenario, poly, ctrl, g, seed, dt, off, label)
-                            )
+                        for tol in self.tolerances:
+                            for off in self.heading_offsets:
+                                out.append(
+                                    RunSpec(
+                                        len(out), scenario, poly, ctrl, g, seed, dt, off, label, tol
+                                    )
+                                )
         return out
 
     @property
     def n_paths(self) -> int:
         """Paths of the sweep (the length of :meth:`polylines`), counted without drawing any."""
-        per = {"paper": len(defaults.PAPER_TURNS_DEG) + 1, "random": len(self.seeds)}
-        return sum(per.get(s, 1) for s in self.scenarios) + len(self.waypoints)
+        turns = len(self.legs)
+        per = {
+            "paper": len(defaults.PAPER_TURNS_DEG) * turns + 1,
+            "random": len(self.seeds),
+            "complex": 1,
+        }
+        return sum(per.get(s, turns) for s in self.scenarios) + len(self.waypoints)
 
     @property
     def n_runs(self) -> int:
         """Runs of the sweep (the length of :meth:`runs`), counted without listing them."""
         sets = sum(len(self.gain_sets(c)) for c in self.controllers)
-        return self.n_paths * sets * len(self.dts) * len(self.heading_offsets)
+        repeats = len(self.dts) * len(self.tolerances) * len(self.heading_offsets)
+        return self.n_paths * sets * repeats
 
     def path_bounds(self) -> list[tuple[int, float]]:
         """(count, longest length mm) of the paths of each scenario and waypoints file, without
@@ -723,14 +783,15 @@ class SweepConfig:
         out: list[tuple[int, float]] = []
         for s in self.scenarios:
             if s == "paper":
-                out += [(1, p.length) for p in paths.paper_scenarios()]
+                out += [(1, p.length) for _, p, _ in self._turns(defaults.PAPER_TURNS_DEG)]
+                out.append((1, paths.complex_trajectory().length))
             elif s == "complex":
                 out.append((1, paths.complex_trajectory().length))
             elif s == "random":
                 longest = (self.spec.n_waypoints[1] - 1) * self.spec.segment_length[1]
                 out.append((len(self.seeds), longest))
             else:
-                out.append((1, paths.turn(_turn_deg(s, math.nan), leg=self.leg).length))
+                out += [(1, p.length) for _, p, _ in self._turns([_turn_deg(s, math.nan)])]
         out += [(1, paths.read_waypoints_csv(f).length) for f in self.waypoints]
         return out
 
@@ -738,7 +799,11 @@ class SweepConfig:
         """What the sweep would cost, estimated from the configuration alone in a few
         microseconds (see :mod:`wpsim.budget`): robot-steps bounded by each run's time limit."""
         robot = PRESETS[self.robot]
-        per_path = sum(len(self.gain_sets(c)) for c in self.controllers) * len(self.heading_offsets)
+        per_path = (
+            sum(len(self.gain_sets(c)) for c in self.controllers)
+            * len(self.heading_offsets)
+            * len(self.tolerances)
+        )
         steps = pose_samples = 0.0
         for dt in self.dts:
             for count, length in self.path_bounds():
@@ -751,13 +816,15 @@ class SweepConfig:
                 n = count * per_path * budget.samples(t_max, dt)
                 steps += n
                 pose_samples += n * min(1.0, self.pose_rate * dt)
+        stride = trace_mode(self.trace)[1]
         runs = self.n_runs
         group = max(self.n_paths * len(self.gain_sets(c)) for c in self.controllers)
         lanes = min(self.batch_size, group * len(self.heading_offsets))
         log = (
             runs * budget.LOG_BYTES_PER_RUN
             + pose_samples * budget.LOG_BYTES_PER_POSE
-            + (steps * budget.LOG_BYTES_PER_TRACE_STEP if self.trace else 0.0)
+            + steps * budget.LOG_BYTES_PER_LEG_STEP
+            + (steps * budget.LOG_BYTES_PER_TRACE_STEP / stride if stride else 0.0)
         )
         memory = (
             budget.SWEEP_BYTES_BASE
@@ -822,12 +889,12 @@ TASK_SECONDS = 2.0
 SIM_S_PER_STEP = 1.7e-8
 TRACE_S_PER_STEP = 5.7e-8
 POSE_S_PER_SAMPLE = 1.75e-7
-#: The simulator's threads in a task on a Dask worker (a worker process has one task thread):
-#: 1 for a sweep without trace or poses; 2 for a logged one, whose kernel stops for every block
-#: of rows it hands to the log: a second kernel thread simulates meanwhile. Measured on the
-#: 2-core VM, 2 workers, 3 624 logged runs, 3 repeats (load 4.6-7 from other jobs): 9.2-10.4 s
-#: and 7.1-7.6 CPU-s with 2 threads against 12.3-14.6 s and 9.1-11.1 CPU-s with 1.
-WORKER_THREADS_LOGGED = 2
+#: The simulator's threads in a batch, in this process and in a task on a Dask worker: 1, one
+#: kernel clock for the log's time line (log format 2: a run's samples are at its start tick
+#: plus i·dt, the start tick being the kernel tick at which it took a lane; with 2 kernel
+#: threads that tick would depend on how the threads interleave, and a run's ``log_start``
+#: with it). The other core compresses in this process; on a cluster each worker is one core.
+SIM_THREADS = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -882,10 +949,11 @@ class _Feed:
 
 
 def batches(runs: Sequence[RunSpec], batch_size: int) -> list[list[RunSpec]]:
-    """Runs grouped by (controller, dt) in run order, each group cut into batches."""
-    groups: dict[tuple[str, float], list[RunSpec]] = {}
+    """Runs grouped by (controller, dt, tolerance) in run order (the runs of one
+    :func:`~wpsim.sim.simulate` call share its settings), each group cut into batches."""
+    groups: dict[tuple[str, float, float], list[RunSpec]] = {}
     for r in runs:
-        groups.setdefault((r.controller, r.dt), []).append(r)
+        groups.setdefault((r.controller, r.dt, r.tolerance), []).append(r)
     out = []
     for group in groups.values():
         out += [group[i : i + batch_size] for i in range(0, len(group), batch_size)]
@@ -896,9 +964,10 @@ def seconds_per_step(config: SweepConfig) -> float:
     """Estimated seconds of one core per robot-step of :meth:`SweepConfig.cost` (the cost
     model above: simulation, trace, poses)."""
     pose_share = sum(min(1.0, config.pose_rate * dt) for dt in config.dts) / len(config.dts)
+    stride = trace_mode(config.trace)[1]  # 0: no trace; K: every K-th step
     return (
         SIM_S_PER_STEP
-        + (TRACE_S_PER_STEP if config.trace else 0.0)
+        + (TRACE_S_PER_STEP / stride if stride else 0.0)
         + POSE_S_PER_SAMPLE * pose_share
     )
 
@@ -930,11 +999,8 @@ def plan(config: SweepConfig, runs: Sequence[RunSpec] | None = None) -> list[lis
 
 def in_process_seconds(config: SweepConfig) -> float:
     """The cost model's estimate of the sweep's wall time in this process, s: its robot-step
-    bound times :func:`seconds_per_step`, the simulation shared by the cores (the simulator's
-    threads), the logging on one thread."""
-    steps = config.cost().robot_steps
-    sim = steps * SIM_S_PER_STEP / max(1, distributed.cores())
-    return sim + steps * (seconds_per_step(config) - SIM_S_PER_STEP)
+    bound times :func:`seconds_per_step` (one kernel thread, :data:`SIM_THREADS`)."""
+    return config.cost().robot_steps * seconds_per_step(config)
 
 
 def _simulate_batch(
@@ -945,15 +1011,15 @@ def _simulate_batch(
     progress: Progress,
     runs_before: int,
     steps_before: int,
-    threads: int | None,
 ) -> RunMetrics:
-    """Simulate batch ``b`` (runs of one controller and time step) into ``log``; its metrics.
-    Continuous batching: the kernel keeps its lanes full from the batch's queue and hands
-    over each run as it completes (logged at once; see BatchSink.complete)."""
+    """Simulate batch ``b`` (runs of one controller, time step and tolerance) into ``log``; its
+    metrics. Continuous batching: the kernel keeps its lanes full from the batch's queue and
+    hands over each run as it completes (logged at once; see BatchSink.complete). One kernel
+    thread (:data:`SIM_THREADS`), whoever runs the batch."""
     robot = PRESETS[config.robot]
     ctrl = controllers.get(group[0].controller)
     dt = group[0].dt
-    settings = config.settings(dt)
+    settings = config.settings(dt, group[0].tolerance)
     polys = [r.polyline for r in group]
     pb = PathBatch.from_polylines(polys)
     heading = np.arctan2(pb.seg_sin[:, 1], pb.seg_cos[:, 1])
@@ -966,12 +1032,12 @@ def _simulate_batch(
     else:
         t_max = defaults.TIME_FACTOR * pb.length / robot.v_ref + defaults.TIME_SLACK
     infos = [
-        _run_info(r, b, lane, ctrl, settings, robot.v_ref, heading[lane], t_max[lane])
+        _run_info(r, b, lane, ctrl, settings, robot, heading[lane], t_max[lane])
         for lane, r in enumerate(group)
     ]
     sink = log.begin_batch(b, infos, controller=ctrl.name, dt=dt)
-    need_rows = config.trace or config.pose_rate > 0
-    feed = _Feed(sink, progress, runs_before, steps_before, need_rows)
+    # the rows feed the trace, the poses and the per-leg statistics (always logged)
+    feed = _Feed(sink, progress, runs_before, steps_before, True)
     lanes = kernel.FUSED_LANES if compiled_law(ctrl) is not None else kernel.BATCHED_LANES
     result = simulate(
         polys,
@@ -980,9 +1046,9 @@ def _simulate_batch(
         robot=robot,
         settings=settings,
         start=start,
-        trace=feed if need_rows else False,
+        trace=feed,
         lanes=lanes,
-        threads=threads,
+        threads=SIM_THREADS,
         on_complete=feed.complete,
     )
     log.end_batch(sink, result.run, dt=dt)
@@ -1008,8 +1074,7 @@ def _open_log(
 class ShardTask:
     """One task of a sharded sweep: batch ``index`` (its runs) into shard ``index`` of the
     shard directory ``directory`` (absolute; every worker must see it at this path), whose
-    manifest carries ``token``. ``threads``: the simulator's threads (on a Dask worker
-    :data:`WORKER_THREADS_LOGGED` for a logged sweep, else 1; None in-process: automatic)."""
+    manifest carries ``token``."""
 
     index: int
     runs: tuple[RunSpec, ...]
@@ -1017,7 +1082,6 @@ class ShardTask:
     metadata: dict[str, str]
     directory: str
     token: str
-    threads: int | None = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -1071,7 +1135,6 @@ def run_shard(
             progress,
             done_before,
             steps_before,
-            task.threads,
         )
         written = log.finish()
     final = shards.promote(written, task.directory, task.index)
@@ -1148,7 +1211,7 @@ def run_sweep(
     choice = distributed.sweep_choice(
         engine,
         sharded=True,
-        logged=config.trace or config.pose_rate > 0,
+        logged=True,  # log format 2: every sweep logs its legs from the rows, on one thread
         in_process_seconds=in_process_seconds(config),
     )
     return _run_sharded(config, out, groups, md, progress, overwrite_partial, choice)
@@ -1167,7 +1230,7 @@ def _run_one_file(
     with _open_log(config, out, md, overwrite) as log:
         progress.update(0, 0, force=True)
         for b, group in enumerate(groups):
-            metrics = _simulate_batch(config, log, b, group, progress, done, steps_total, None)
+            metrics = _simulate_batch(config, log, b, group, progress, done, steps_total)
             done += len(group)
             steps_total += int((metrics.steps + 1).sum())
             arrived += int(metrics.arrived.sum())
@@ -1207,10 +1270,8 @@ def _run_sharded(
         metadata=md,
         overwrite=overwrite,
     )
-    threads = WORKER_THREADS_LOGGED if config.trace or config.pose_rate > 0 else 1
     tasks = [
-        ShardTask(b, tuple(g), config, md, directory, writer.token, threads=threads)
-        for b, g in enumerate(groups)
+        ShardTask(b, tuple(g), config, md, directory, writer.token) for b, g in enumerate(groups)
     ]
     total = {"runs": 0, "steps": 0, "arrived": 0, "bytes": 0, "cpu": 0.0}
 
@@ -1230,7 +1291,7 @@ def _run_sharded(
             record(
                 task.index,
                 run_shard(
-                    dataclasses.replace(task, threads=None),
+                    task,
                     progress,
                     int(total["runs"]),
                     int(total["steps"]),
@@ -1267,10 +1328,11 @@ def _run_info(
     lane: int,
     ctrl: controllers.Controller,
     settings: SimSettings,
-    v_ref: float,
+    robot: Robot,
     heading: float,
     t_max: float,
 ) -> dict[str, object]:
+    v_ref = robot.v_ref
     wp = r.polyline.waypoints
     return {
         "run": r.run,
@@ -1296,6 +1358,7 @@ def _run_info(
         "t_max": float(t_max),
         "integrator": settings.integrator,
         "v_ref": v_ref,
+        **robot_fields(robot),
     }
 
 

@@ -9,9 +9,10 @@ Examples::
     wpsim aggregate 'data/runs/random-sharp/shard-*.mcap'   # ... or a glob of its shards
 
 Two tables (definitions in :mod:`wpsim.analysis`): per controller, gain set and turn-angle bin,
-from the traces (``<stem>.turns.parquet``), and per controller, gain set and scenario, from the
-per-run metrics (``<stem>.scenarios.parquet``); both also in ``<stem>.md``. ``<stem>`` is the
-log's name without ``.mcap`` (a sharded sweep's: its directory's name; ``aggregate`` for
+from the logs' per-leg statistics (``<stem>.turns.parquet``; the traces are not read, so a log
+written with ``--trace none`` aggregates the same), and per controller, gain set and scenario,
+from the per-run metrics (``<stem>.scenarios.parquet``); both also in ``<stem>.md``. ``<stem>``
+is the log's name without ``.mcap`` (a sharded sweep's: its directory's name; ``aggregate`` for
 several logs); the files go next to the first log, or to ``--out``. A shard directory, or a
 quoted glob of shards, is one sweep (:mod:`wpsim.logs.shards`); tables sort by run, so they are
 the same whether a sweep was written as one file or as shards, in whatever partition.
@@ -187,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
     complete = src.runs.filter(pl.col("complete"))
     if complete.height == 0:
         raise UsageError("no complete run in " + ", ".join(args.files) + " (nothing to aggregate)")
-    turns = analysis.turn_table(src.runs, src.trace, bin_width=args.bin_width)
+    turns = analysis.turn_table(src.runs, src.legs, bin_width=args.bin_width)
     scen = analysis.scenario_table(src.runs)
     stem = _stem(args.files[0]) if len(args.files) == 1 else "aggregate"
     first = _sweep_dir(args.files[0]) or args.files[0]
@@ -206,7 +207,8 @@ def run(args: argparse.Namespace) -> int:
         "Steps with active waypoint k+1 belong to the turn at waypoint k; the first leg belongs "
         "to no turn. Means of eq. 12/13 per run-segment and the angular effort Σ|Δω| per "
         "run-segment, averaged per run, then over runs with a 95 % t-interval; max and p95 of "
-        "|T| over the pooled samples; arrival rate with a Wilson interval; time to goal over "
+        "|T| over the pooled samples (p95 from the logged |T| histograms, within 0.2 %); "
+        "arrival rate with a Wilson interval; time to goal over "
         "arrived runs. Gain sets: default, tuned (wpsim sweep --tuned) or custom. Units mm, "
         "mm/s, rad/s, s.",
         "",

@@ -372,6 +372,7 @@ class ShardedLog:
     metadata: dict[str, str]
     runs: pl.DataFrame
     shards: list[Any]
+    _legs: Any = field(default=None, repr=False)
 
     @property
     def n_runs(self) -> int:
@@ -391,14 +392,55 @@ class ShardedLog:
             f"from {k} shard(s) ({self.problem})"
         )
 
-    def trace(self) -> pl.LazyFrame:
-        """The trace table of every shard (shard order, then each shard's logged order; see
-        :meth:`wpsim.logs.Log.trace`), lazily."""
+    @property
+    def trace_mode(self) -> str:
+        """How the trace was logged: ``full``, ``every:K`` or ``none`` (the sweep's, as every
+        shard's)."""
+        if "trace" in self.metadata:
+            return self.metadata["trace"]
+        return self.shards[0].trace_mode if self.shards else "full"
+
+    @property
+    def trace_schema(self) -> dict[str, pl.DataType]:
+        """The trace table's columns: the union of the shards' (:attr:`wpsim.logs.Log.
+        trace_schema`), in first-seen order."""
         from wpsim.logs.reader import TRACE_SCHEMA
 
+        schema: dict[str, pl.DataType] = dict(TRACE_SCHEMA)
+        for s in self.shards:
+            for name, dtype in s.trace_schema.items():
+                schema.setdefault(name, dtype)
+        return schema
+
+    def legs(self) -> Any:
+        """The per-leg statistics of every shard as one :class:`wpsim.logs.Legs` (rows sorted
+        by run, then leg; each shard's histograms follow the previous shard's), read once."""
+        if self._legs is None:
+            from wpsim.logs.reader import Legs
+
+            merged = Legs.concat([(i, s.legs()) for i, s in enumerate(self.shards)])
+            table = merged.table.drop("source", strict=False).sort(
+                "run", "leg", maintain_order=True
+            )
+            names = sorted({k for s in self.shards for k in s.legs().extra})
+            extra = {k: table[k].to_numpy() for k in names if k in table.columns}
+            self._legs = Legs(table, merged.hist_bin, merged.hist_count, merged.hist_bits, extra)
+        return self._legs
+
+    def trace(self) -> pl.LazyFrame:
+        """The trace table of every shard (shard order, then each shard's logged order; see
+        :meth:`wpsim.logs.Log.trace`), lazily; empty for a sweep logged with trace ``none``."""
+        schema = self.trace_schema
         if not self.shards:
-            return pl.LazyFrame(schema=TRACE_SCHEMA)
-        return pl.concat([s.trace() for s in self.shards], how="vertical")
+            return pl.LazyFrame(schema=schema)
+        parts = []
+        for s in self.shards:
+            lf = s.trace()
+            missing = [c for c in schema if c not in s.trace_schema]
+            if missing:  # a shard whose robot models log fewer columns: nulls there
+                lf = lf.with_columns(pl.lit(None, dtype=schema[c]).alias(c) for c in missing)
+            parts.append(lf.select(list(schema)))
+        return pl.concat(parts, how="vertical")
 
     def __iter__(self) -> Iterator[Any]:
         return iter(self.shards)
