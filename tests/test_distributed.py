@@ -21,7 +21,7 @@ import pytest
 from wpsim import analysis
 from wpsim.cli import main
 from wpsim.distributed import Engine, split, sweep_choice
-from wpsim.logs import LogError, open_log, read_runs, scan_trace
+from wpsim.logs import LOG_FORMAT, LogError, doctor, open_log, read_runs, scan_trace
 from wpsim.logs.shards import MANIFEST, ShardedLog, check_directory, shard_name
 from wpsim.sweep import SweepConfig, SweepKeys, plan, run_sweep
 from wpsim.tune.config import TuneKeys
@@ -51,7 +51,7 @@ def _one_line_error(capsys: pytest.CaptureFixture[str], argv: list[str], *needle
 
 def _tables(path: str) -> tuple[pl.DataFrame, pl.DataFrame]:
     src = analysis.load([path])
-    return analysis.turn_table(src.runs, src.trace), analysis.scenario_table(src.runs)
+    return analysis.turn_table(src.runs, src.legs), analysis.scenario_table(src.runs)
 
 
 # --------------------------------------------------------------------------- engine and keys
@@ -139,12 +139,32 @@ def test_same_runs_and_tables_in_process_on_one_worker_and_on_two(
     ref_runs = read_runs(one.path)
     ref_trace = scan_trace(one.path).sort("run", "step").collect()
     ref_tables = _tables(one.path)
+    ref_legs = open_log(one.path).legs()
     for r in (here, w1, w2):
         log = open_log(r.path)
         assert isinstance(log, ShardedLog)
         assert log.complete
         assert len(log.shards) == 6
-        assert log.runs.equals(ref_runs), r.path  # batch and lane included: no partition leaks
+        # batch, lane and the window on the time line (log_start, log_end) included
+        assert log.runs.equals(ref_runs), r.path
+        legs = log.legs()  # every shard's legs, as one log's
+        assert legs.table.drop("hist_start").equals(
+            ref_legs.table.sort("run", "leg").drop("hist_start")
+        ), r.path
+        for row_a, row_b in zip(
+            legs.table.sort("run", "leg").iter_rows(named=True),
+            ref_legs.table.sort("run", "leg").iter_rows(named=True),
+            strict=True,
+        ):
+            a = slice(row_a["hist_start"], row_a["hist_start"] + row_a["hist_size"])
+            b = slice(row_b["hist_start"], row_b["hist_start"] + row_b["hist_size"])
+            assert np.array_equal(legs.hist_bin[a], ref_legs.hist_bin[b])
+            assert np.array_equal(legs.hist_count[a], ref_legs.hist_count[b])
+        assert log.trace_mode == "full"
+        for shard in log.shards:  # each shard is a valid, ordered format-2 log of its own
+            assert shard.metadata["log_format"] == str(LOG_FORMAT)
+            diag = doctor.examine(shard.path)
+            assert diag.ok, (shard.path, diag.errors[:3], diag.warnings[:3])
         assert log.trace().sort("run", "step").collect().equals(ref_trace), r.path
         turns, scen = _tables(r.path)
         assert turns.equals(ref_tables[0]), r.path
@@ -179,7 +199,7 @@ def test_tables_do_not_depend_on_how_the_shards_are_given(tmp_path: Path) -> Non
     whole = _tables(d)
     src = analysis.load(files[::-1])  # even in another order
     assert analysis.scenario_table(src.runs).equals(whole[1])
-    assert analysis.turn_table(src.runs, src.trace).equals(whole[0])
+    assert analysis.turn_table(src.runs, src.legs).equals(whole[0])
 
 
 # --------------------------------------------------------------------------- shard directories

@@ -446,6 +446,30 @@ class ShardedLog:
         return iter(self.shards)
 
 
+def _last_time(log: Any) -> int:
+    """The latest log time in a shard, ns (its chunks' message end times)."""
+    return max((int(c.end) for c in log._mcap.chunks), default=0)
+
+
+def _origins(logs: Sequence[Any]) -> list[int]:
+    """Where each shard starts on the sweep's time line, ns: shard 0 at 0, shard k at the next
+    whole second after shard k − 1's last message, the rule by which batch k follows batch
+    k − 1 in one file (:mod:`wpsim.logs.writer`), so that a sweep's runs table is the same bit
+    for bit, ``log_start``/``log_end`` included, as one file or as shards."""
+    from wpsim.logs.writer import NS
+
+    out, origin = [], 0
+    for i, log in enumerate(logs):
+        if i:
+            origin = ((origin + _last_time(logs[i - 1])) // NS + 1) * NS
+        out.append(origin)
+    return out
+
+
+def _shifted(origin: int) -> list[pl.Expr]:
+    return [(pl.col(c) + origin).alias(c) for c in ("log_start", "log_end")]
+
+
 def open_shards(path: str | os.PathLike[str], *, recover: bool = False) -> ShardedLog:
     """Open the sharded sweep ``path`` (a shard directory, or a glob of shard files) as one log.
 
@@ -475,7 +499,10 @@ def open_shards(path: str | os.PathLike[str], *, recover: bool = False) -> Shard
         bad = [os.path.basename(s.path) for s in logs if not s.complete]
         problem = f"{len(bad)} shard(s) unfinished: {', '.join(bad[:3])}"
     if logs:
-        runs = pl.concat([s.runs for s in logs], how="vertical").sort("run")
+        runs = pl.concat(
+            [s.runs.with_columns(_shifted(off)) for s, off in zip(logs, _origins(logs), strict=True)],
+            how="vertical",
+        ).sort("run")
     else:
         runs = pl.DataFrame(schema=RUNS_SCHEMA)
     twice = runs.filter(pl.col("run").is_duplicated())
