@@ -5,7 +5,8 @@ A sweep whose output is a directory (``wpsim sweep … --out DIR``; anything not
 
     DIR/manifest.json          the sweep: name, runs, shards expected, the shards completed,
                                complete (true once every shard is), metadata (as in each shard)
-    DIR/shard-000000.mcap      batch 0's runs: an ordinary wpsim sweep log
+    DIR/shard-000000.mcap      batch 0's runs: an ordinary wpsim sweep log (format 2: trace,
+                               legs, metrics, ordered log times on its own time line from 0)
     DIR/shard-000001.mcap      …
 
 Crash safety is that of one file, per shard: a task writes its shard under a name of its own
@@ -20,7 +21,10 @@ leftover attempts are removed.
 Reading (:func:`open_shards`, reached through :func:`wpsim.logs.open_log` for a directory or a
 glob such as ``'DIR/shard-*.mcap'``): the shards listed by a complete manifest, as one
 :class:`ShardedLog` whose runs table is sorted by run (run ids are global across shards, and
-each run is in exactly one shard). An unfinished sweep (killed client) is refused unless
+each run is in exactly one shard), whose legs are every shard's (:meth:`ShardedLog.legs`) and
+whose trace is every shard's. The runs' windows (``log_start``, ``log_end``) are put on one
+time line, shard k after shard k − 1 by the rule batch k follows batch k − 1 in one file, so
+the runs table is the one-file sweep's bit for bit. An unfinished sweep (killed client) is refused unless
 ``recover``: then every complete shard on disk is read, and for a task without one, its
 attempt with the most data, recovered up to its last complete chunk; no partial shard counts as
 complete.
