@@ -25,7 +25,9 @@ Benchmarks and their ``extra_info``:
   and renames); ``overhead_share`` = (overhead + shard) / :data:`wpsim.sweep.TASK_SECONDS`.
 - ``test_million_run_estimate``: a paper estimate, from the figures above, of a sweep of 10^6
   runs (random sharp-turn polylines, logged as here) on 100 workers: the work, the tasks, the
-  time the scheduler spends on them, the client's listing of the runs, the bytes to write.
+  time the scheduler spends on them (``scheduler_bound``: more than the compute time), the
+  client's listing of the runs and pickling of the tasks (``client_bound``: the same test for
+  this serial work), the bytes to write and the write rate that keeps up.
 
 Under ``--benchmark-disable`` (the normal test run) each runs once, untimed, on a tiny sweep.
 ``nox -s bench -- -k distributed`` runs them alone.
@@ -309,6 +311,10 @@ def estimate(fig: dict[str, float]) -> dict[str, float]:
         "scheduler_wall_share": scheduler_wall / compute,
         "client_listing_s": MILLION * listing_per_run,
         "client_pickling_s": MILLION * pickling_per_run,
+        # the client lists every run (drawing each random polyline) before the first task is
+        # sent: serial work that 100 workers do not share
+        "client_share": MILLION * (listing_per_run + pickling_per_run) / compute,
+        "client_bound": MILLION * (listing_per_run + pickling_per_run) > compute,
         "bytes": data,
         "write_gb_per_s": data / compute / 1e9,
     }

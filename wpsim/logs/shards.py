@@ -24,10 +24,10 @@ glob such as ``'DIR/shard-*.mcap'``): the shards listed by a complete manifest, 
 each run is in exactly one shard), whose legs are every shard's (:meth:`ShardedLog.legs`) and
 whose trace is every shard's. The runs' windows (``log_start``, ``log_end``) are put on one
 time line, shard k after shard k − 1 by the rule batch k follows batch k − 1 in one file, so
-the runs table is the one-file sweep's bit for bit. An unfinished sweep (killed client) is refused unless
-``recover``: then every complete shard on disk is read, and for a task without one, its
-attempt with the most data, recovered up to its last complete chunk; no partial shard counts as
-complete.
+the runs table is the one-file sweep's bit for bit. An unfinished sweep (killed client) is
+refused unless ``recover``: then every complete shard on disk is read, and for a task without
+one, its attempt with the most data, recovered up to its last complete chunk; no partial shard
+counts as complete.
 
 On a cluster, DIR must be a path that every worker reaches at the same name: a shared
 filesystem (NFS, Lustre, GPFS, CephFS, a Kubernetes ReadWriteMany volume) mounted alike on the
@@ -463,7 +463,7 @@ def _origins(logs: Sequence[Any]) -> list[int]:
     from wpsim.logs.writer import NS
 
     out, origin = [], 0
-    for i, log in enumerate(logs):
+    for i in range(len(logs)):
         if i:
             origin = ((origin + _last_time(logs[i - 1])) // NS + 1) * NS
         out.append(origin)
@@ -503,8 +503,9 @@ def open_shards(path: str | os.PathLike[str], *, recover: bool = False) -> Shard
         bad = [os.path.basename(s.path) for s in logs if not s.complete]
         problem = f"{len(bad)} shard(s) unfinished: {', '.join(bad[:3])}"
     if logs:
+        origins = _origins(logs)
         runs = pl.concat(
-            [s.runs.with_columns(_shifted(off)) for s, off in zip(logs, _origins(logs), strict=True)],
+            [s.runs.with_columns(_shifted(o)) for s, o in zip(logs, origins, strict=True)],
             how="vertical",
         ).sort("run")
     else:
