@@ -24,12 +24,15 @@ after :data:`WORKER_TIMEOUT`, and a worker that cannot import a controller fails
 (:func:`probe_controllers`) before any task is sent; each is one :class:`EngineError` line.
 
 Measured costs (``bench/bench_distributed.py``, this project's 2-core VM under a load average
-of 2-8 from other jobs): a task costs 4.7-5.3 ms of Dask overhead (:data:`TASK_OVERHEAD_S`)
-and a shard 3.4-3.5 ms of file work, so sweep tasks are sized to ~2 s of work
-(:data:`wpsim.sweep.TASK_SECONDS`): 0.4 % overhead. Starting a 2-worker ``LocalCluster``,
-importing wpsim and loading the compiled kernel in its workers adds ~5 s to a sweep
-(:data:`LOCAL_CLUSTER_START_S`). A worker's CPU per logged run is the same with 1 or 2 workers
-(2.0-2.4 ms, within 5 %): a second worker costs the first nothing.
+of 2-8 from other jobs, log format 1): a task costs 4.7-5.3 ms of Dask overhead
+(:data:`TASK_OVERHEAD_S`) and a shard 3.4-3.5 ms of file work, so sweep tasks are sized to ~2 s
+of work (:data:`wpsim.sweep.TASK_SECONDS`): 0.4 % overhead. Starting a 2-worker
+``LocalCluster``, importing wpsim and loading the compiled kernel in its workers adds ~5 s to a
+sweep (:data:`LOCAL_CLUSTER_START_S`). A worker's CPU per logged run is the same with 1 or 2
+workers (2.0-2.4 ms, within 5 %): a second worker costs the first nothing. With log format 2,
+under a load average of 4.5-11: 11-19 ms of wall time and 5.8-8.5 ms of the client's and
+scheduler's CPU per task, 17-18 ms per shard, 1.5-1.8 % of a 2 s task; CPU per run 2.2-2.6 ms
+on 1 and on 2 workers; a LocalCluster started and warmed in 8-15 s.
 
 Experiments layer: it imports nothing from the report or the command line.
 """
