@@ -16,6 +16,16 @@ summaries of the controllers it leaves out). The log is written as ``<out>.parti
 to ``<out>`` once complete; an interrupted sweep leaves ``<out>.partial``, which ``wpsim aggregate
 --recover`` reads.
 
+Where it runs (:mod:`wpsim.distributed`): with no flag, this machine, the fastest way (in this
+process for one ``.mcap`` file; for a shard directory, a local Dask cluster of one worker per
+core when sharing the logging pays for starting it); ``--workers N``, a local Dask cluster of N
+worker processes; ``--scheduler ADDRESS``, an existing Dask cluster. A sweep on a cluster
+writes a shard directory (``--out DIR``: one MCAP shard per task, each crash-safe as one file
+is, and ``manifest.json``; :mod:`wpsim.logs.shards`), which must be on a filesystem every
+worker mounts at the same path; ``--out FILE.mcap`` with a cluster is refused (one file has
+one writer). ``wpsim aggregate DIR`` and ``wpsim report ... DIR`` read it as one sweep; runs,
+numbers and tables are the same as in-process, bit for bit.
+
 Before anything runs, the sweep's cost is estimated from the config (runs, robot-steps, log
 bytes, memory; :mod:`wpsim.budget`); a sweep that would exhaust the machine is refused unless
 ``--allow-large`` is given (key ``allow-large = true``).
@@ -29,7 +39,7 @@ import os
 import shlex
 import sys
 
-from wpsim import configfile, defaults
+from wpsim import configfile, defaults, distributed
 from wpsim.cli import UsageError
 from wpsim.commands import _common
 from wpsim.logs.mcapio import ZSTD_LEVEL
@@ -53,6 +63,7 @@ _seeds = _common.arg_type(parse_seeds, "seeds")
 _count = _common.arg_type(lambda v: configfile.whole(v, 1), "count")
 _int = _common.arg_type(configfile.whole, "int")
 _nonnegative = _common.arg_type(configfile.nonnegative, "nonnegative")
+_scheduler = _common.arg_type(distributed.parse_scheduler, "address")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -80,7 +91,13 @@ def add_options(parser: argparse.ArgumentParser) -> None:
     )
     out = parser.add_argument_group("output")
     out.add_argument(
-        "--out", default=None, metavar="FILE.mcap", help="log file (default data/runs/<name>.mcap)"
+        "--out",
+        default=None,
+        metavar="FILE.mcap|DIR",
+        help="the log: one MCAP file (a name ending in .mcap, written by this process), or a "
+        "shard directory (any other name: one MCAP shard per task and a manifest; what "
+        "--workers and --scheduler write); default data/runs/<name>.mcap, or "
+        "data/runs/<name>/ with --workers or --scheduler",
     )
     out.add_argument(
         "--name", default=None, help="sweep name (default: the sweep file's stem, else 'sweep')"
@@ -127,6 +144,32 @@ def add_options(parser: argparse.ArgumentParser) -> None:
     )
     _add_run_options(parser.add_argument_group("runs"))
     _add_simulation_options(parser.add_argument_group("simulation settings"))
+    add_engine_options(parser, "sweep")
+
+
+def add_engine_options(parser: argparse.ArgumentParser, job: str) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS`` (:mod:`wpsim.distributed`), dests
+    ``workers`` and ``scheduler``, default None; shared by sweep, tune and reproduce."""
+    where = parser.add_argument_group(
+        "where it runs (default: every core of this machine, the fastest way)"
+    )
+    one = where.add_mutually_exclusive_group()
+    one.add_argument(
+        "--workers",
+        type=_count,
+        default=None,
+        metavar="N",
+        help=f"run the {job} on a local Dask cluster of N worker processes",
+    )
+    one.add_argument(
+        "--scheduler",
+        type=_scheduler,
+        default=None,
+        metavar="ADDRESS",
+        help=f"run the {job} on the Dask cluster whose scheduler is at ADDRESS "
+        "(tcp://host:8786); its workers need wpsim installed"
+        + (", and --out a directory on a filesystem they all mount" if job == "sweep" else ""),
+    )
 
 
 def _add_run_options(what: argparse._ArgumentGroup) -> None:
@@ -237,7 +280,8 @@ def _add_simulation_options(sim: argparse._ArgumentGroup) -> None:
         type=_count,
         default=None,
         metavar="N",
-        help=f"runs per simulation batch (default {DEFAULT_BATCH_SIZE})",
+        help=f"at most N runs per simulation batch (default {DEFAULT_BATCH_SIZE}); batches are "
+        "also cut to about 2 s of work each, the task a worker runs and the shard it writes",
     )
     sim.add_argument(
         "--allow-large",
@@ -315,8 +359,9 @@ def run(args: argparse.Namespace) -> int:
     except FileExistsError as exc:
         raise UsageError(str(exc)) from None
     rate = result.robot_steps / max(result.seconds, 1e-9)
+    where = f" in {result.shards} shards ({result.engine})" if result.shards else ""
     print(
-        f"wrote {result.path}: {result.runs} runs ({result.arrived} arrived), "
+        f"wrote {result.path}{where}: {result.runs} runs ({result.arrived} arrived), "
         f"{result.robot_steps:,} robot-steps in {result.seconds:.1f} s "
         f"({rate / 1e6:.2f} M robot-steps/s), {result.bytes / 1e6:.1f} MB "
         f"({result.bytes / max(result.robot_steps, 1):.1f} bytes per robot-step)"
