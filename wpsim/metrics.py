@@ -15,6 +15,17 @@ For a run with n posture updates there are n + 1 samples i = 0 … n (see :mod:`
   chattering.
 - ``steps``: n. ``waypoints_reached``: index of the active waypoint at the end.
 - ``final_x``, ``final_y``, ``final_heading``: pose at the last sample (mm, mm, rad).
+
+Safety metrics, on the true pose (definitions in :mod:`wpsim.kernel.safety`; corridor
+half-width w = ``SimSettings.corridor``):
+
+- ``max_path_deviation``: max_i d_i, d_i the distance to the nearest point of the whole
+  polyline, mm. ``mean_path_deviation``: Σ_{i=0}^{n−1} d_i / n, its time average (d_0 for
+  n = 0), mm.
+- ``time_outside_corridor``: dt · #{i < n : d_i > w}, s (≤ n·dt).
+  ``distance_outside_corridor``: Σ_{i<n, d_i > w} |p_{i+1} − p_i|, mm.
+- ``max_corner_cut`` / ``max_overshoot``: the deepest excursion inside / outside a turn, over
+  the run's turns, mm (NaN for a path without interior waypoints).
 """
 
 from __future__ import annotations
@@ -42,7 +53,22 @@ METRIC_COLUMNS: dict[str, tuple[type[pl.DataType], str]] = {
     "final_x": (pl.Float64, "mm"),
     "final_y": (pl.Float64, "mm"),
     "final_heading": (pl.Float64, "rad"),
+    "max_path_deviation": (pl.Float64, "mm, to the whole polyline"),
+    "mean_path_deviation": (pl.Float64, "mm, time average"),
+    "time_outside_corridor": (pl.Float64, "s"),
+    "distance_outside_corridor": (pl.Float64, "mm"),
+    "max_corner_cut": (pl.Float64, "mm, inside a turn; null without turns"),
+    "max_overshoot": (pl.Float64, "mm, outside a turn; null without turns"),
 }
+#: The safety metrics among them (:mod:`wpsim.kernel.safety`).
+SAFETY_COLUMNS: tuple[str, ...] = (
+    "max_path_deviation",
+    "mean_path_deviation",
+    "time_outside_corridor",
+    "distance_outside_corridor",
+    "max_corner_cut",
+    "max_overshoot",
+)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -63,6 +89,12 @@ class RunMetrics:
     final_x: F64
     final_y: F64
     final_heading: F64
+    max_path_deviation: F64
+    mean_path_deviation: F64
+    time_outside_corridor: F64
+    distance_outside_corridor: F64
+    max_corner_cut: F64
+    max_overshoot: F64
 
     @classmethod
     def empty(cls, n: int) -> RunMetrics:
@@ -79,9 +111,11 @@ class RunMetrics:
 
     @classmethod
     def from_sums(cls, out_f: F64, out_i: I64, dt: float) -> RunMetrics:
-        """Metrics of R runs from the simulator's per-run sums: ``out_f`` (R, 9) Σ|T|, ΣT²,
-        max|T|, Σ|v − v_r|, saturated samples, Σ|Δω|, final x, y, θ; ``out_i`` (R, 3) steps n,
-        arrived (0/1), final waypoint (the layout of :mod:`wpsim.kernel.stages`)."""
+        """Metrics of R runs from the simulator's per-run sums: ``out_f`` (R, 15) Σ|T|, ΣT²,
+        max|T|, Σ|v − v_r|, saturated samples, Σ|Δω|, final x, y, θ, then the safety sums
+        (max d, Σ_{i<n} d_i, samples and distance outside the corridor, corner cut, overshoot);
+        ``out_i`` (R, 3) steps n, arrived (0/1), final waypoint (the layout of
+        :mod:`wpsim.kernel.stages`)."""
         out = cls.empty(out_f.shape[0])
         out.store(
             np.arange(out_f.shape[0]),
@@ -99,7 +133,42 @@ class RunMetrics:
             waypoint=out_i[:, 2],
             dt=dt,
         )
+        out.store_safety(
+            np.arange(out_f.shape[0]),
+            steps=out_i[:, 0],
+            max_dev=out_f[:, 9],
+            sum_dev=out_f[:, 10],
+            out_samples=out_f[:, 11],
+            out_distance=out_f[:, 12],
+            corner_cut=out_f[:, 13],
+            overshoot=out_f[:, 14],
+            dt=dt,
+        )
         return out
+
+    def store_safety(
+        self,
+        r: I64,
+        *,
+        steps: int | I64,
+        max_dev: F64,
+        sum_dev: F64,
+        out_samples: F64,
+        out_distance: F64,
+        corner_cut: F64,
+        overshoot: F64,
+        dt: float,
+    ) -> None:
+        """Write the safety metrics of runs ``r`` from the simulator's sums (module
+        docstring)."""
+        self.max_path_deviation[r] = max_dev
+        self.mean_path_deviation[r] = np.where(
+            np.asarray(steps) > 0, sum_dev / np.maximum(steps, 1), max_dev
+        )
+        self.time_outside_corridor[r] = np.multiply(out_samples, dt)
+        self.distance_outside_corridor[r] = out_distance
+        self.max_corner_cut[r] = corner_cut
+        self.max_overshoot[r] = overshoot
 
     def store(
         self,
@@ -156,12 +225,15 @@ class RunMetrics:
         return out
 
     def to_polars(self) -> pl.DataFrame:
-        """One row per run; ``time_to_goal`` is null where the robot did not arrive."""
+        """One row per run; ``time_to_goal`` is null where the robot did not arrive,
+        ``max_corner_cut`` and ``max_overshoot`` where its path has no turn."""
         df = pl.DataFrame(
             {f.name: getattr(self, f.name) for f in fields(self)},
             schema={name: dt for name, (dt, _) in METRIC_COLUMNS.items()},
         )
-        return df.with_columns(pl.col("time_to_goal").fill_nan(None))
+        return df.with_columns(
+            pl.col(c).fill_nan(None) for c in ("time_to_goal", "max_corner_cut", "max_overshoot")
+        )
 
 
 def from_trace(cross_track: F64, v: F64, omega: F64, *, v_ref: float) -> dict[str, float]:

@@ -52,6 +52,7 @@ from wpsim.controllers.base import Controller, Reference
 from wpsim.errors import Pose, TrackingError, heading_error
 from wpsim.kernel import build, engine
 from wpsim.kernel import stages as st
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.kernel.phases import (
     E_CH,
     E_COSE,
@@ -107,14 +108,21 @@ class SimSettings:
         t_max: time limit, s, > 0; None gives each robot
             ``TIME_FACTOR * path length / v_r + TIME_SLACK``.
         integrator: "euler" (forward Euler) or "exact" (unicycle arc for a held command).
+        corridor: half-width w of the corridor around the path of the safety metrics
+            (``time_outside_corridor``, ``distance_outside_corridor``; :mod:`wpsim.kernel.safety`),
+            mm, finite, ≥ 0.
     """
 
     dt: float = defaults.DT
     tolerance: float = defaults.TOLERANCE
     t_max: float | None = None
     integrator: Integrator = defaults.INTEGRATOR  # type: ignore[assignment]
+    corridor: float = DEFAULT_CORRIDOR
 
     def __post_init__(self) -> None:
+        w = self.corridor
+        if isinstance(w, bool) or not isinstance(w, int | float) or not math.isfinite(w) or w < 0:
+            raise ValueError(f"corridor must be a finite number >= 0 (mm), got {w!r}")
         for name in ("dt", "tolerance", "t_max"):
             value = getattr(self, name)
             if value is None and name == "t_max":
@@ -413,7 +421,7 @@ def simulate(
         s0=np.sin(th0),
         nlim=np.ascontiguousarray(n_limit, dtype=np.int64),
         gains=g,
-        par=engine.parameters(robot, dt, settings.tolerance, exact),
+        par=engine.parameters(robot, dt, settings.tolerance, exact, float(settings.corridor)),
         coefs=st.taylor_table(w_max * dt * (0.5 if exact else 1.0)),
         memory_size=int(controller.memory_size),
         work=float(np.minimum(n_limit + 1.0, 1.5 * nominal + 1.0).sum()),

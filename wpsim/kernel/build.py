@@ -53,6 +53,7 @@ _HERE = Path(__file__).resolve().parent
 _KERNEL_SOURCES = (
     "records.py",
     "stages.py",
+    "safety.py",
     "phases.py",
     "template_fused.py",
     "template_batched.py",

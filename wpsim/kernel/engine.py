@@ -28,6 +28,7 @@ import numpy as np
 
 from wpsim._types import F64, I64
 from wpsim.kernel import stages as st
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.paths import PathBatch
 
 #: Robots in flight per worker of the fused kernel (see bench/bench_scaling.py for the sweep
@@ -96,8 +97,11 @@ class Runs:
         )
 
 
-def parameters(robot: object, dt: float, tolerance: float, exact: bool) -> F64:
-    """The kernels' ``par`` array of a robot (:class:`wpsim.robot.Robot`) and settings."""
+def parameters(
+    robot: object, dt: float, tolerance: float, exact: bool, corridor: float = DEFAULT_CORRIDOR
+) -> F64:
+    """The kernels' ``par`` array of a robot (:class:`wpsim.robot.Robot`) and settings
+    (``corridor``: the safety metrics' corridor half-width, mm)."""
     d_w, w_t = float(robot.wheel_diameter), float(robot.wheel_track)  # type: ignore[attr-defined]
     par = np.zeros(st.N_PAR)
     par[st.P_DT] = float(dt)
@@ -114,6 +118,7 @@ def parameters(robot: object, dt: float, tolerance: float, exact: bool) -> F64:
     par[st.P_W_R] = float(robot.omega_ref)  # type: ignore[attr-defined]
     par[st.P_HALF_DT] = 0.5 * float(dt)
     par[st.P_EXACT] = 1.0 if exact else 0.0
+    par[st.P_CORRIDOR] = float(corridor)
     return par
 
 

@@ -23,6 +23,7 @@ import math
 
 import numba
 
+from wpsim.kernel import safety
 from wpsim.kernel.stages import (
     ARRIVED,
     CPHI,
@@ -42,6 +43,7 @@ from wpsim.kernel.stages import (
     P_A_W,
     P_B_V,
     P_B_W,
+    P_CORRIDOR,
     P_DT,
     P_EXACT,
     P_HALF_DT,
@@ -352,6 +354,7 @@ def after(
     b_w = par[P_B_W]
     v_r = par[P_V_R]
     exact = par[P_EXACT] != 0.0
+    corridor = par[P_CORRIDOR]
     tracing = tr_f.shape[1] > 0
     tr_n = ctl[CTL_TRACE_N]
     done_n = ctl[CTL_DONE_N]
@@ -369,6 +372,7 @@ def after(
         # 6. metric sums of this sample
         cross = tf[E_CROSS, lane]
         accumulate(fs, lane, step, cross, v, w, v_r, v_c != vc or w_c != wc or clipped)
+        safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
         x = fs[lane, X]
         y = fs[lane, Y]
         if tracing:

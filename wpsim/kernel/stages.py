@@ -8,7 +8,8 @@ Both engines of :mod:`wpsim.sim` are built from these functions, in this order:
 4. :func:`soft_limits`;
 5. :func:`wheels` (eq. 7, the wheel clip, eq. 5);
 6. :func:`accumulate` (the sums behind eq. 12, 13 and the rest of
-   :class:`~wpsim.metrics.RunMetrics`);
+   :class:`~wpsim.metrics.RunMetrics`), and :func:`wpsim.kernel.safety.step` (the safety
+   metrics, on the true pose);
 7. :func:`posture_update` (eq. 2: forward Euler or the exact arc of a held command).
 
 Every function takes and returns plain floats and ints of ONE robot: no decision ever looks at
@@ -41,14 +42,37 @@ X, Y, TH, C, S, WX, WY, CPHI, SPHI = range(9)
 ABS_T, SQ_T, MAX_T, ABS_DV, SAT, EFFORT, W_PREV = range(9, 16)
 # Scratch of the fused kernel's two phases (the law's outputs and what the trace needs of phase A).
 U_V, U_W, U_CROSS, U_XE, U_YE = range(16, 21)
-N_FLOAT = 21
+# The safety metrics' state and sums (:mod:`wpsim.kernel.safety`): the nearest-segment search's
+# bound and its reference point, max and Σ of the distance to the path, samples and distance
+# outside the corridor, the previous sample (distance, outside flag, x, y), deepest corner cut
+# and largest overshoot.
+(
+    SF_BOUND,
+    SF_XREF,
+    SF_YREF,
+    SF_MAX_D,
+    SF_SUM_D,
+    SF_OUT_N,
+    SF_OUT_D,
+    SF_D_PREV,
+    SF_OUT_PREV,
+    SF_X_PREV,
+    SF_Y_PREV,
+    SF_CUT,
+    SF_OVER,
+) = range(21, 34)
+N_FLOAT = 34
 # Int rows of ``ints``.
 RUN, PROW, K, LAST, NLIM, STEP, ARRIVED = range(7)
-N_INT = 7
+SF_NEAR = 7  # the safety search's nearest segment
+N_INT = 8
 
 # Per-run outputs (rows of ``out_f`` / ``out_i``, indexed by run).
 O_ABS_T, O_SQ_T, O_MAX_T, O_ABS_DV, O_SAT, O_EFFORT, O_X, O_Y, O_TH = range(9)
-N_OUT_F = 9
+# the safety metrics: max and Σ_{i<n} of the distance to the path, samples i < n and distance
+# travelled outside the corridor, deepest corner cut, largest overshoot
+O_MAX_DEV, O_SUM_DEV, O_OUT_N, O_OUT_D, O_CUT, O_OVER = range(9, 15)
+N_OUT_F = 15
 O_STEPS, O_ARRIVED, O_WAYPOINT = range(3)
 N_OUT_I = 3
 
@@ -68,8 +92,9 @@ N_OUT_I = 3
     P_W_R,
     P_HALF_DT,
     P_EXACT,
-) = range(14)
-N_PAR = 14
+    P_CORRIDOR,  # half-width of the safety metrics' corridor, mm
+) = range(15)
+N_PAR = 15
 
 # Trace buffer rows: floats (the raw heading; t, the wrapped heading and θ_e are derived from
 # these columns when the rows are handed to a sink, with numpy) and ints.
@@ -290,6 +315,13 @@ def init_lane(fs, ints, lane, r, prow, x0, y0, th0, c0, s0, nlim, xy, seg_cos, s
     fs[lane, SPHI] = seg_sin[p, 1]
     for j in range(ABS_T, W_PREV + 1):
         fs[lane, j] = 0.0
+    for j in range(SF_BOUND, SF_OVER + 1):
+        fs[lane, j] = 0.0
+    fs[lane, SF_BOUND] = -1.0  # no search yet: the first sample scans every segment
+    if count[p] < 3:  # no interior waypoint, no turn
+        fs[lane, SF_CUT] = math.nan
+        fs[lane, SF_OVER] = math.nan
+    ints[lane, SF_NEAR] = 1
     ints[lane, RUN] = r
     ints[lane, PROW] = p
     ints[lane, K] = 1
@@ -312,6 +344,12 @@ def finish(fs, ints, lane, out_f, out_i, arrived):
     out_f[r, O_X] = fs[lane, X]
     out_f[r, O_Y] = fs[lane, Y]
     out_f[r, O_TH] = fs[lane, TH]
+    out_f[r, O_MAX_DEV] = fs[lane, SF_MAX_D]
+    out_f[r, O_SUM_DEV] = fs[lane, SF_SUM_D]
+    out_f[r, O_OUT_N] = fs[lane, SF_OUT_N]
+    out_f[r, O_OUT_D] = fs[lane, SF_OUT_D]
+    out_f[r, O_CUT] = fs[lane, SF_CUT]
+    out_f[r, O_OVER] = fs[lane, SF_OVER]
     out_i[r, O_STEPS] = ints[lane, STEP]
     out_i[r, O_ARRIVED] = 1 if arrived else 0
     out_i[r, O_WAYPOINT] = ints[lane, K]

@@ -19,7 +19,7 @@ import math
 
 import numba
 
-from wpsim.kernel import phases
+from wpsim.kernel import phases, safety
 from wpsim.kernel.records import Ref
 from wpsim.kernel.stages import (
     ARRIVED,
@@ -43,6 +43,7 @@ from wpsim.kernel.stages import (
     P_A_V,
     P_A_W,
     P_B_V,
+    P_CORRIDOR,
     P_B_W,
     P_DT,
     P_EXACT,
@@ -441,6 +442,13 @@ def _tick(
             errv[1] = fs[lane, U_W]
             ctl[CTL_ERR_LANE] = lane
             return -1
+    # the safety metrics of the sample (on the true pose; a loop of their own: the nearest-point
+    # search's chain overlaps across lanes)
+    corridor = par[P_CORRIDOR]
+    for lane in range(m):
+        if dead[lane]:
+            continue
+        safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
     # phase B: limits, wheels (eq. 7, clip, eq. 5), metric sums, the end of a run
     for lane in range(m):
         if dead[lane]:
