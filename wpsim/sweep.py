@@ -46,6 +46,7 @@ from wpsim import budget, configfile, controllers, defaults, paths
 from wpsim.controllers import compiled_law
 from wpsim.errors import Pose
 from wpsim.kernel import engine
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.logs import robot_fields
 from wpsim.logs.mcapio import ZSTD_LEVEL
 from wpsim.logs.schemas import trace_mode
@@ -278,6 +279,7 @@ class SweepKeys:
     tolerance: tuple[float, ...] | None = None
     t_max: float | None = None
     integrator: str | None = None
+    corridor: float | None = None
     robot: str | None = None
     batch_size: int | None = None
     allow_large: bool | None = None
@@ -318,6 +320,7 @@ class SweepKeys:
             tolerance=t.get("tolerance", c.positive_floats),
             t_max=t.get("t-max", c.positive),
             integrator=t.get("integrator", c.choice(INTEGRATORS)),
+            corridor=t.get("corridor", c.nonnegative),
             robot=t.get("robot", c.choice(sorted(PRESETS))),
             batch_size=t.get("batch-size", _whole_at_least_1),
             allow_large=t.get("allow-large", c.boolean),
@@ -395,6 +398,7 @@ class SweepKeys:
             tolerances=(defaults.TOLERANCE,) if self.tolerance is None else self.tolerance,
             t_max=self.t_max,
             integrator=defaults.INTEGRATOR if self.integrator is None else self.integrator,
+            corridor=DEFAULT_CORRIDOR if self.corridor is None else self.corridor,
             robot="paper" if self.robot is None else self.robot,
             batch_size=DEFAULT_BATCH_SIZE if self.batch_size is None else self.batch_size,
             trace="full" if self.trace is None else self.trace,
@@ -431,6 +435,7 @@ class SweepConfig:
         tolerances: waypoint tolerances d_T of eq. 11, mm; every run is repeated at each (key
             ``tolerance``).
         t_max, integrator: simulation settings (see :class:`wpsim.sim.SimSettings`).
+        corridor: half-width of the safety metrics' corridor, mm (key ``corridor``).
         robot: a key of :data:`wpsim.robot.PRESETS`.
         batch_size: runs per simulation batch (lanes of one :func:`~wpsim.sim.simulate`).
         trace: the trace logged: ``"full"`` (every step), ``"every:K"`` (every K-th step of
@@ -458,6 +463,7 @@ class SweepConfig:
     tolerances: tuple[float, ...] = (defaults.TOLERANCE,)
     t_max: float | None = None
     integrator: str = defaults.INTEGRATOR
+    corridor: float = DEFAULT_CORRIDOR
     robot: str = "paper"
     batch_size: int = DEFAULT_BATCH_SIZE
     trace: str = "full"
@@ -618,6 +624,7 @@ class SweepConfig:
             "tolerance": self.tolerances[0] if len(self.tolerances) == 1 else list(self.tolerances),
             "t-max": self.t_max,
             "integrator": self.integrator,
+            "corridor": self.corridor,
             "robot": self.robot,
             "batch-size": self.batch_size,
             "trace": self.trace,
@@ -658,7 +665,11 @@ class SweepConfig:
                 raise ValueError(f"the sweep has {len(self.tolerances)} tolerances: say which one")
             tolerance = self.tolerances[0]
         return SimSettings(
-            dt=float(dt), tolerance=float(tolerance), t_max=self.t_max, integrator=self.integrator
+            dt=float(dt),
+            tolerance=float(tolerance),
+            t_max=self.t_max,
+            integrator=self.integrator,
+            corridor=float(self.corridor),
         )
 
     def _turns(self, turns_deg: Sequence[float]) -> list[tuple[str, Polyline, int | None]]:
@@ -1041,6 +1052,7 @@ def _run_info(
         "tolerance": settings.tolerance,
         "t_max": float(t_max),
         "integrator": settings.integrator,
+        "corridor": settings.corridor,
         "v_ref": v_ref,
         **robot_fields(robot),
     }

@@ -5,11 +5,12 @@ Examples::
     wpsim run --scenario turn --turn-deg 135 --controller new --json
     wpsim run --scenario complex --controller standard --gains 0.03,7.13,7.02 --dt 0.005
     wpsim run --waypoints path.csv --tolerance 5 --integrator exact --t-max 120
+    wpsim run --scenario turn --turn-deg 150 --controller standard --corridor 10
 
 The output is a table of the metrics of :mod:`wpsim.metrics` with their units, or with
 ``--json`` one JSON object: the metrics of :meth:`wpsim.metrics.RunMetrics.row` at the top level
 (``time_to_goal`` is null if the robot did not arrive), plus ``controller``, ``gains``, ``path``,
-``settings``, ``kernel`` (``engine``: "fused" or "batched"; ``compile_seconds``: time spent
+``settings`` (with ``corridor``, the safety metrics' corridor half-width, mm), ``kernel`` (``engine``: "fused" or "batched"; ``compile_seconds``: time spent
 compiling the step kernel, or loading it from the on-disk cache; ``compiled_from_cache``) and
 ``units``.
 """
@@ -17,11 +18,14 @@ compiling the step kernel, or loading it from the on-disk cache; ``compiled_from
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import sys
 
 from wpsim import defaults
 from wpsim.commands import _common
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.metrics import METRIC_COLUMNS
 from wpsim.sim import simulate
 
@@ -40,9 +44,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common.add_robot_option(parser)
     _common.add_start_option(parser)
     parser.add_argument(
+        "--corridor",
+        type=corridor_width,
+        default=DEFAULT_CORRIDOR,
+        metavar="W",
+        help="half-width of the corridor around the path of the safety metrics "
+        f"(time_outside_corridor, distance_outside_corridor), mm (default {DEFAULT_CORRIDOR:g})",
+    )
+    parser.add_argument(
         "--json", action="store_true", help="print one JSON object instead of a table"
     )
     parser.set_defaults(func=run)
+
+
+def corridor_width(text: str) -> float:
+    """argparse ``type=``: a finite number >= 0 (mm)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0 (mm), got {text!r}")
+    return value
 
 
 def _t_max(settings_t_max: float | None, length: float, v_ref: float) -> tuple[float, str]:
@@ -68,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     # Everything the user gave is checked here, before the simulation.
     path = _common.path_from_args(args)
     controller, gains = _common.controller_from_args(args)
-    settings = _common.settings_from_args(args)
+    settings = dataclasses.replace(_common.settings_from_args(args), corridor=args.corridor)
     robot = _common.robot_from_args(args)
     start = _common.start_from_args(args)
 
@@ -92,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
             "t_max": t_max,
             "t_max_rule": t_max_rule,
             "integrator": settings.integrator,
+            "corridor": settings.corridor,
             "robot": args.robot,
         }
         record["kernel"] = {
@@ -104,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
             "settings.dt": "s",
             "settings.tolerance": "mm",
             "settings.t_max": "s",
+            "settings.corridor": "mm",
             "kernel.compile_seconds": "s",
         }
         print(json.dumps(record, allow_nan=False))
@@ -114,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
         f"controller {result.controller} ({gains_txt}) on {path.name}: "
         f"{path.n_waypoints} waypoints, {path.length:.6g} mm",
         f"robot {args.robot}; dt {settings.dt:g} s; tolerance d_T {settings.tolerance:g} mm; "
-        f"t_max {t_max:.6g} s ({t_max_rule}); integrator {settings.integrator}",
+        f"t_max {t_max:.6g} s ({t_max_rule}); integrator {settings.integrator}; "
+        f"corridor +-{settings.corridor:g} mm",
     ]
     if start is not None:
         lines.append(

@@ -32,6 +32,7 @@ import sys
 from wpsim import configfile, defaults
 from wpsim.cli import UsageError
 from wpsim.commands import _common
+from wpsim.commands.run import corridor_width
 from wpsim.logs.mcapio import ZSTD_LEVEL
 from wpsim.progress import Progress
 from wpsim.robot import PRESETS
@@ -225,6 +226,13 @@ def _add_simulation_options(sim: argparse._ArgumentGroup) -> None:
         choices=INTEGRATORS,
         default=None,
         help=f"posture update (default {defaults.INTEGRATOR})",
+    )
+    sim.add_argument(
+        "--corridor",
+        type=corridor_width,
+        default=None,
+        metavar="W",
+        help="half-width of the safety metrics' corridor around the path, mm (default 20)",
     )
     sim.add_argument(
         "--robot",

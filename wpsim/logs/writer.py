@@ -116,7 +116,9 @@ class _Legs:
     channel, from the trace rows; :mod:`wpsim.logs.codec`), one accumulator slot per run."""
 
     def __init__(self, infos: Sequence[dict[str, object]], ideal: bool) -> None:
+        from wpsim.kernel.safety import DEFAULT_CORRIDOR
         from wpsim.paths import PathBatch, Polyline
+        from wpsim.safety import LegSafety
 
         self.par = robot_parameters(infos[0])
         self.ideal = ideal
@@ -130,6 +132,19 @@ class _Legs:
         )
         self.xy, self.seg_cos, self.seg_sin = batch.xy, batch.seg_cos, batch.seg_sin
         self.count = batch.count
+        # the safety metrics per leg and turn (wpsim.safety), on the rows' true pose
+        self.safety = LegSafety(
+            batch.xy.shape[1], float(infos[0].get("corridor", DEFAULT_CORRIDOR))  # type: ignore[arg-type]
+        )
+        self.polylines = tuple(
+            np.ascontiguousarray(a, dtype=t)
+            for a, t in (
+                (batch.xy, np.float64),
+                (batch.seg_cos, np.float64),
+                (batch.seg_sin, np.float64),
+                (batch.count, np.int64),
+            )
+        )
         n_runs = len(infos)
         self.slot_of = np.full(n_runs, -1, np.int64)
         self.free: list[int] = []
@@ -204,18 +219,25 @@ class _Legs:
         )
         if out[2] < 0:
             raise ValueError("trace rows with an active waypoint index past their polyline")
+        self.safety.ensure(self.acc.shape[0])
+        self.safety.add(
+            order, seg_start, slots, seg_lane, step, k, fields["x"], fields["y"], self.polylines
+        )
         return out
 
-    def close(self, lanes: np.ndarray, run_ids: np.ndarray) -> tuple:
-        """Close the open legs of ``lanes`` (completed runs) and free their slots."""
+    def close(self, lanes: np.ndarray, run_ids: np.ndarray) -> tuple[tuple, dict[int, np.ndarray]]:
+        """Close the open legs of ``lanes`` (completed runs) and free their slots; returns the
+        closed legs and each run's safety columns by leg ((6, M), :meth:`LegSafety.take`)."""
         have = self.slot_of[lanes] >= 0
         slots = self.slot_of[lanes[have]]
         out = codec.close_slots(
             slots, run_ids[have], self.acc, self.iacc, self.hist, *self._empty()
         )
+        self.safety.ensure(self.acc.shape[0])
+        safety = dict(zip(run_ids[have].tolist(), self.safety.take(slots), strict=True))
         self.free += slots.tolist()
         self.slot_of[lanes[have]] = -1
-        return out
+        return out, safety
 
     @staticmethod
     def _empty() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -249,8 +271,13 @@ class _ClosedLegs:
                 )
             )
 
-    def take(self, run_ids: np.ndarray) -> bytes | None:
-        """The LegSummaries message of the legs of ``run_ids`` (removed from the store)."""
+    def take(
+        self, run_ids: np.ndarray, safety: dict[int, np.ndarray] | None = None
+    ) -> bytes | None:
+        """The LegSummaries message of the legs of ``run_ids`` (removed from the store), with
+        the safety columns (:data:`wpsim.safety.LEG_COLUMNS`) of each run's legs in ``safety``."""
+        from wpsim.safety import LEG_COLUMNS
+
         parts = [leg for r in run_ids.tolist() for leg in self._by_run.pop(r, ())]
         if not parts:
             return None
@@ -270,7 +297,16 @@ class _ClosedLegs:
             "angular_effort": legs_f[codec.L_EFFORT],
             "saturated": legs_i[codec.L_SAT],
         }
-        return schemas.encode_legs(cols, legs_i[codec.L_HIST], pairs[0], pairs[1])
+        extra = None
+        if safety:
+            runs, legs = legs_i[codec.L_RUN], legs_i[codec.L_LEG]
+            nan = np.full((len(LEG_COLUMNS), 1 + int(legs.max(initial=0))), np.nan)
+            table = np.stack(
+                [safety.get(int(r), nan)[:, int(g)] for r, g in zip(runs, legs, strict=True)],
+                axis=1,
+            )
+            extra = {name: table[c] for c, name in enumerate(LEG_COLUMNS)}
+        return schemas.encode_legs(cols, legs_i[codec.L_HIST], pairs[0], pairs[1], extra)
 
 
 #: The trace fields a sink keeps of each hand-over (the rest it does not need).
@@ -489,8 +525,9 @@ class BatchSink:
         self._log._submit(self._complete, index, metrics)
 
     def _complete(self, index: I64, metrics: RunMetrics) -> None:
-        self._closed.add(self._legs.close(index, self._run_ids[index]))
-        data = self._closed.take(self._run_ids[index])
+        closed, safety = self._legs.close(index, self._run_ids[index])
+        self._closed.add(closed)
+        data = self._closed.take(self._run_ids[index], safety)
         self._log._writer.close_chunk()  # legs, then metrics: small chunks of their own
         if data is not None:
             self._log._emit(self._log._legs_channel, self._time(self._tick), [data])
