@@ -23,6 +23,14 @@ Definitions (all numbers come from the logs of :mod:`wpsim.logs`):
 - **Arrival rate**: the share of the group's runs that reached their last waypoint, with a 95 %
   Wilson score interval. **Time to goal**: mean over the group's arrived runs (whole run, s),
   with a t-interval.
+- **Safety per turn** (from the legs' safety columns, :mod:`wpsim.safety`; the definitions are
+  :mod:`wpsim.kernel.safety`'s): ``max_corner_cut`` / ``max_overshoot``, the largest over the
+  group's turns (mm), and ``mean_corner_cut`` / ``mean_overshoot``, the mean over runs of each
+  run's mean over its turns in the bin (mm, t-interval), of the turn at waypoint k (its
+  neighbourhood: the halves of the two legs next to the corner); ``time_outside_corridor``
+  (s) and ``distance_outside_corridor`` (mm) of the turn segment (the steps ending in it),
+  averaged per run and group like eq. 12; ``max_path_deviation``, the largest distance to the
+  whole polyline over the group's turn segments (mm). Null for logs without safety columns.
 - **Groups** are (controller, gain set): ``gain_set`` is ``default``, ``tuned`` or ``custom``
   (:attr:`wpsim.sweep.RunSpec.gain_set`), so a controller's default and tuned gains are
   compared side by side, never pooled.
@@ -405,6 +413,11 @@ def leg_stretches(runs: pl.DataFrame, legs: Legs) -> pl.DataFrame:
     histogram in ``legs``)."""
     keys = ["source", "run"]
     complete = _with_source(runs.lazy()).filter(pl.col("complete")).select(keys)
+    have = set(legs.table.columns)
+    safety = [
+        (pl.col(c) if c in have else pl.lit(None, dtype=pl.Float64)).alias(c)
+        for c in LEG_SAFETY_COLUMNS
+    ]
     return (
         _with_source(legs.table.lazy())
         .join(complete, on=keys, how="semi")
@@ -418,10 +431,21 @@ def leg_stretches(runs: pl.DataFrame, legs: Legs) -> pl.DataFrame:
             pl.col("angular_effort").alias("effort"),
             "hist_start",
             "hist_size",
+            *safety,
         )
         .sort(*keys, "k")
         .collect()
     )
+
+
+#: The legs' safety columns (:data:`wpsim.safety.LEG_COLUMNS`) that the per-turn table reads.
+LEG_SAFETY_COLUMNS: tuple[str, ...] = (
+    "max_path_deviation",
+    "samples_outside_corridor",
+    "distance_outside_corridor",
+    "corner_cut",
+    "overshoot",
+)
 
 
 def pooled_quantile(legs: Legs, leg_group: np.ndarray, n_groups: int, q: float) -> np.ndarray:
@@ -460,7 +484,9 @@ def pooled_quantile(legs: Legs, leg_group: np.ndarray, n_groups: int, q: float) 
     return out
 
 
-def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) -> pl.DataFrame:
+def turn_table(
+    runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH, safety: bool = False
+) -> pl.DataFrame:
     """Per controller, gain set and turn bin (module docstring for the definitions), from the
     runs table and the logs' per-leg statistics alone (:meth:`wpsim.logs.Log.legs`; with
     several logs, :attr:`Sources.legs`, whose ``source`` matches the runs').
@@ -472,7 +498,8 @@ def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) 
     ``max_abs_cross_track``, ``p95_abs_cross_track`` (mm; p95 from the legs' histograms, see
     the module docstring); ``n_arrived``, ``arrival_rate``, ``arrival_ci_low``/``_high``;
     ``time_to_goal`` (s, arrived runs) with its interval. Sorted by controller, gain set and
-    bin.
+    bin. With ``safety``, also :data:`TURN_SAFETY_COLUMNS` (the module docstring's safety per
+    turn).
     """
     if not hasattr(legs, "hist_bin"):
         raise TypeError(
@@ -487,9 +514,15 @@ def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) 
         .with_columns(pl.struct(keys).rank("dense").cast(pl.UInt32).alias("group"))
     )
     stretches = leg_stretches(runs, legs)
-    per_segment = stretches.join(seg, on=["source", "run", "k"], how="inner").with_columns(
-        (pl.col("sum_t") / pl.col("samples")).alias("seg_t"),
-        (pl.col("sum_dv") / pl.col("samples")).alias("seg_dv"),
+    dt = _with_source(runs.lazy()).select("source", "run", "dt").collect()
+    per_segment = (
+        stretches.join(seg, on=["source", "run", "k"], how="inner")
+        .join(dt, on=["source", "run"], how="left")
+        .with_columns(
+            (pl.col("sum_t") / pl.col("samples")).alias("seg_t"),
+            (pl.col("sum_dv") / pl.col("samples")).alias("seg_dv"),
+            (pl.col("samples_outside_corridor") * pl.col("dt")).alias("seg_out_t"),
+        )
     )
     outcome = _with_source(runs.lazy()).select("source", "run", "arrived", "time_to_goal")
     per_run = (
@@ -502,6 +535,7 @@ def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) 
             pl.col("seg_dv").mean().alias("run_dv"),
             pl.col("effort").mean().alias("run_effort"),
             pl.col("max_t").max().alias("max_t"),
+            *_safety_per_run(),
         )
         .join(outcome, on=["source", "run"], how="left")
     )
@@ -515,6 +549,7 @@ def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) 
         pl.col("arrived").sum().cast(pl.UInt32).alias("n_arrived"),
         *_mean_sd("time_to_goal", "time_to_goal"),
         pl.col("max_t").max().alias("max_abs_cross_track"),
+        *_safety_per_group(),
     )
     group_ids = seg.select(*keys, "group").unique()
     n_groups = int(seg["group"].max() or 0) + 1
@@ -548,9 +583,47 @@ def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) 
             ("mean_velocity_error", "n_runs"),
             ("angular_effort", "n_runs"),
             ("time_to_goal", "n_arrived"),
+            *((c, "n_runs") for c in _SAFETY_T),
         ],
     )
-    return table.select(TURN_COLUMNS).sort(keys)
+    return table.select(TURN_COLUMNS, *(TURN_SAFETY_COLUMNS if safety else ())).sort(keys)
+
+
+#: Per-turn safety columns with a t-interval (``_ci_low``/``_ci_high``) in :func:`turn_table`.
+_SAFETY_T = ("mean_corner_cut", "mean_overshoot", "time_outside_corridor", "distance_outside_corridor")
+#: The per-turn safety columns of :func:`turn_table` (after :data:`TURN_COLUMNS`).
+TURN_SAFETY_COLUMNS: tuple[str, ...] = (
+    "max_corner_cut",
+    "max_overshoot",
+    "max_path_deviation",
+    *(f"{c}{s}" for c in _SAFETY_T for s in ("", "_ci_low", "_ci_high")),
+)
+
+
+def _safety_per_run() -> list[pl.Expr]:
+    """Per run and bin: its turns' mean and max cut and overshoot, mean outside-corridor time
+    and distance per segment, max deviation."""
+    return [
+        pl.col("corner_cut").mean().alias("run_cut"),
+        pl.col("overshoot").mean().alias("run_over"),
+        pl.col("corner_cut").max().alias("max_cut"),
+        pl.col("overshoot").max().alias("max_over"),
+        pl.col("seg_out_t").mean().alias("run_out_t"),
+        pl.col("distance_outside_corridor").mean().alias("run_out_d"),
+        pl.col("max_path_deviation").max().alias("max_dev"),
+    ]
+
+
+def _safety_per_group() -> list[pl.Expr]:
+    return [
+        pl.col("max_cut").max().alias("max_corner_cut"),
+        pl.col("max_over").max().alias("max_overshoot"),
+        pl.col("max_dev").max().alias("max_path_deviation"),
+        *_mean_sd("run_cut", "mean_corner_cut"),
+        *_mean_sd("run_over", "mean_overshoot"),
+        *_mean_sd("run_out_t", "time_outside_corridor"),
+        *_mean_sd("run_out_d", "distance_outside_corridor"),
+    ]
 
 
 def turn_table_from_trace(
@@ -674,12 +747,27 @@ SCENARIO_COLUMNS: tuple[str, ...] = (
 )
 
 
-def scenario_table(runs: pl.DataFrame) -> pl.DataFrame:
+#: The run-level safety columns of :func:`scenario_table` with ``safety`` (after
+#: :data:`SCENARIO_COLUMNS`): means over runs with t-intervals, and the largest values.
+_SCENARIO_SAFETY_T = ("mean_path_deviation", "time_outside_corridor", "distance_outside_corridor")
+SCENARIO_SAFETY_COLUMNS: tuple[str, ...] = (
+    *(f"{c}{s}" for c in _SCENARIO_SAFETY_T for s in ("", "_ci_low", "_ci_high")),
+    "max_path_deviation",
+    "max_corner_cut",
+    "max_overshoot",
+)
+
+
+def scenario_table(runs: pl.DataFrame, *, safety: bool = False) -> pl.DataFrame:
     """Per controller, gain set and scenario, from the per-run metrics as logged: the mean over
     runs of eq. 12 (``mean_cross_track``, mm), eq. 13 (``mean_velocity_error``, mm/s), a run's
     max |T| (``mean_max_cross_track``, mm) and ``angular_effort`` (Σ|Δω| over a run, rad/s), each
     with a t-interval; the largest ``max_cross_track`` (mm); arrival rate (Wilson) and mean time
-    to goal of the arrived runs (s, t-interval). For the paper's sweep this is Table III."""
+    to goal of the arrived runs (s, t-interval). For the paper's sweep this is Table III. With
+    ``safety``, also :data:`SCENARIO_SAFETY_COLUMNS`: the mean over runs of
+    ``mean_path_deviation`` (mm), ``time_outside_corridor`` (s) and
+    ``distance_outside_corridor`` (mm), each with a t-interval, and the largest
+    ``max_path_deviation``, ``max_corner_cut`` and ``max_overshoot`` (mm) of the runs."""
     keys = ["controller", "gain_set", "scenario"]
     grouped = (
         runs.lazy()
@@ -694,6 +782,17 @@ def scenario_table(runs: pl.DataFrame) -> pl.DataFrame:
             *_mean_sd("angular_effort", "angular_effort"),
             pl.col("arrived").sum().cast(pl.UInt32).alias("n_arrived"),
             *_mean_sd("time_to_goal", "time_to_goal"),
+            *(
+                [
+                    *(e for c in _SCENARIO_SAFETY_T for e in _mean_sd(c, c)),
+                    *(
+                        pl.col(c).max().alias(c)
+                        for c in ("max_path_deviation", "max_corner_cut", "max_overshoot")
+                    ),
+                ]
+                if safety
+                else []
+            ),
         )
         .with_columns(_arrival_columns())
         .collect()
@@ -706,9 +805,10 @@ def scenario_table(runs: pl.DataFrame) -> pl.DataFrame:
             ("mean_max_cross_track", "n_runs"),
             ("angular_effort", "n_runs"),
             ("time_to_goal", "n_arrived"),
+            *(((c, "n_runs") for c in _SCENARIO_SAFETY_T) if safety else ()),
         ],
     )
-    return table.select(SCENARIO_COLUMNS).sort(keys)
+    return table.select(SCENARIO_COLUMNS, *(SCENARIO_SAFETY_COLUMNS if safety else ())).sort(keys)
 
 
 def recompute_metrics(runs: pl.DataFrame, trace: pl.LazyFrame) -> pl.DataFrame:

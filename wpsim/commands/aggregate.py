@@ -121,6 +121,68 @@ def _turn_text(df: pl.DataFrame) -> str:
     return _common.text_table(header, [list(r) for r in rows], align="lllr")
 
 
+def _fmt(values: pl.Series, fmt: str = ".3g") -> list[str]:
+    return ["-" if v is None or v != v else format(v, fmt) for v in values]
+
+
+def _turn_safety_text(df: pl.DataFrame) -> str:
+    rows = zip(
+        df["controller"],
+        df["gain_set"],
+        [f"{lo:g}-{hi:g}" for lo, hi in zip(df["turn_lo"], df["turn_hi"], strict=True)],
+        [str(n) for n in df["n_runs"]],
+        _ci(df, "mean_corner_cut", ".3g"),
+        _fmt(df["max_corner_cut"]),
+        _ci(df, "mean_overshoot", ".3g"),
+        _fmt(df["max_overshoot"]),
+        _ci(df, "time_outside_corridor", ".3g"),
+        _ci(df, "distance_outside_corridor", ".3g"),
+        strict=True,
+    )
+    header = [
+        "controller",
+        "gains",
+        "turn (deg)",
+        "runs",
+        "corner cut mm [95% CI]",
+        "max cut",
+        "overshoot mm [95% CI]",
+        "max overshoot",
+        "outside s [95% CI]",
+        "outside mm [95% CI]",
+    ]
+    return _common.text_table(header, [list(r) for r in rows], align="lllr")
+
+
+def _scenario_safety_text(df: pl.DataFrame) -> str:
+    rows = zip(
+        df["controller"],
+        df["gain_set"],
+        df["scenario"],
+        [str(n) for n in df["n_runs"]],
+        _ci(df, "mean_path_deviation", ".3g"),
+        _fmt(df["max_path_deviation"]),
+        _ci(df, "time_outside_corridor", ".3g"),
+        _ci(df, "distance_outside_corridor", ".3g"),
+        _fmt(df["max_corner_cut"]),
+        _fmt(df["max_overshoot"]),
+        strict=True,
+    )
+    header = [
+        "controller",
+        "gains",
+        "scenario",
+        "runs",
+        "mean deviation mm [95% CI]",
+        "max deviation",
+        "outside s [95% CI]",
+        "outside mm [95% CI]",
+        "max cut",
+        "max overshoot",
+    ]
+    return _common.text_table(header, [list(r) for r in rows], align="lllr")
+
+
 def _scenario_text(df: pl.DataFrame) -> str:
     rows = zip(
         df["controller"],
@@ -166,8 +228,8 @@ def run(args: argparse.Namespace) -> int:
     complete = src.runs.filter(pl.col("complete"))
     if complete.height == 0:
         raise UsageError("no complete run in " + ", ".join(args.files) + " (nothing to aggregate)")
-    turns = analysis.turn_table(src.runs, src.legs, bin_width=args.bin_width)
-    scen = analysis.scenario_table(src.runs)
+    turns = analysis.turn_table(src.runs, src.legs, bin_width=args.bin_width, safety=True)
+    scen = analysis.scenario_table(src.runs, safety=True)
     stem = _stem(args.files[0]) if len(args.files) == 1 else "aggregate"
     out_dir = args.out if args.out is not None else os.path.dirname(args.files[0]) or "."
     os.makedirs(out_dir, exist_ok=True)
@@ -195,6 +257,11 @@ def run(args: argparse.Namespace) -> int:
         "",
         analysis.markdown(scen),
         "",
+        "Safety metrics (definitions in wpsim.kernel.safety; corridor half-width in the runs "
+        "table, column corridor): per turn, the deepest corner cut and largest overshoot (mm) "
+        "in the turn's neighbourhood, and the time (s) and distance (mm) outside the corridor "
+        "of the turn segment, from the legs; per scenario, from the per-run metrics.",
+        "",
     ]
     with open(base + ".md", "w") as fh:
         fh.write("\n".join(md))
@@ -203,5 +270,10 @@ def run(args: argparse.Namespace) -> int:
     print(_turn_text(turns) if turns.height else "(no turn segments)")
     print("\nper controller, gain set and scenario (metrics per run, as logged):")
     print(_scenario_text(scen))
+    if turns.height:
+        print("\nsafety per controller, gain set and turn angle (from the legs):")
+        print(_turn_safety_text(turns))
+    print("\nsafety per controller, gain set and scenario (metrics per run, as logged):")
+    print(_scenario_safety_text(scen))
     print(f"\nwrote {base}.turns.parquet, {base}.scenarios.parquet, {base}.md")
     return 0

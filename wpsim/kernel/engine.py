@@ -35,6 +35,10 @@ from wpsim.paths import PathBatch
 #: over lane counts that chose it: fewer lanes keep a worker's state in L1/L2, more lanes
 #: overlap more robots' dependency chains).
 FUSED_LANES = 256
+#: Compute the safety metrics (:mod:`wpsim.kernel.safety`). A benchmarking switch only
+#: (``bench/bench_safety.py`` measures their cost against a run without them): with it off,
+#: the safety metrics of the runs are meaningless.
+SAFETY_METRICS = True
 #: Robots per step of the batched path (numpy's per-call overhead wants big batches).
 BATCHED_LANES = 16384
 #: Trace rows buffered per worker before they go to the sink.
@@ -119,6 +123,7 @@ def parameters(
     par[st.P_HALF_DT] = 0.5 * float(dt)
     par[st.P_EXACT] = 1.0 if exact else 0.0
     par[st.P_CORRIDOR] = float(corridor)
+    par[st.P_SAFETY] = 1.0 if SAFETY_METRICS else 0.0
     return par
 
 

@@ -44,6 +44,7 @@ from wpsim.kernel.stages import (
     P_B_V,
     P_B_W,
     P_CORRIDOR,
+    P_SAFETY,
     P_DT,
     P_EXACT,
     P_HALF_DT,
@@ -355,6 +356,7 @@ def after(
     v_r = par[P_V_R]
     exact = par[P_EXACT] != 0.0
     corridor = par[P_CORRIDOR]
+    with_safety = par[P_SAFETY] != 0.0
     tracing = tr_f.shape[1] > 0
     tr_n = ctl[CTL_TRACE_N]
     done_n = ctl[CTL_DONE_N]
@@ -372,7 +374,8 @@ def after(
         # 6. metric sums of this sample
         cross = tf[E_CROSS, lane]
         accumulate(fs, lane, step, cross, v, w, v_r, v_c != vc or w_c != wc or clipped)
-        safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
+        if with_safety:
+            safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
         x = fs[lane, X]
         y = fs[lane, Y]
         if tracing:

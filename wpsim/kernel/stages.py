@@ -93,8 +93,9 @@ N_OUT_I = 3
     P_HALF_DT,
     P_EXACT,
     P_CORRIDOR,  # half-width of the safety metrics' corridor, mm
-) = range(15)
-N_PAR = 15
+    P_SAFETY,  # 1: compute the safety metrics; 0: skip them (a benchmark's reference)
+) = range(16)
+N_PAR = 16
 
 # Trace buffer rows: floats (the raw heading; t, the wrapped heading and θ_e are derived from
 # these columns when the rows are handed to a sink, with numpy) and ints.

@@ -44,6 +44,7 @@ from wpsim.kernel.stages import (
     P_A_W,
     P_B_V,
     P_CORRIDOR,
+    P_SAFETY,
     P_B_W,
     P_DT,
     P_EXACT,
@@ -445,10 +446,11 @@ def _tick(
     # the safety metrics of the sample (on the true pose; a loop of their own: the nearest-point
     # search's chain overlaps across lanes)
     corridor = par[P_CORRIDOR]
-    for lane in range(m):
-        if dead[lane]:
-            continue
-        safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
+    if par[P_SAFETY] != 0.0:
+        for lane in range(m):
+            if dead[lane]:
+                continue
+            safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
     # phase B: limits, wheels (eq. 7, clip, eq. 5), metric sums, the end of a run
     for lane in range(m):
         if dead[lane]:

@@ -27,6 +27,7 @@ path_length            Float64         mm
 start_x/_y/_heading    Float64         start pose, mm, mm, rad
 dt, tolerance, t_max   Float64         s, mm (d_T of eq. 11), s
 integrator             String          euler or exact
+corridor               Float64         the safety metrics' corridor half-width, mm
 v_ref                  Float64         v_r, mm/s
 (metrics)              see wpsim.metrics.METRIC_COLUMNS; null for an incomplete run;
                                        time_to_goal null when the robot did not arrive
@@ -125,6 +126,7 @@ _RUN_INFO_COLUMNS: dict[str, pl.DataType] = {
     "tolerance": pl.Float64(),
     "t_max": pl.Float64(),
     "integrator": pl.String(),
+    "corridor": pl.Float64(),
     "v_ref": pl.Float64(),
     "robot_model": pl.String(),
     **{name: pl.Float64() for name in ROBOT_FIELDS if name not in ("robot_model", "v_ref")},
