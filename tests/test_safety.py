@@ -215,9 +215,7 @@ def test_properties(seed: int, corridor: float, name: str) -> None:
     """max ≥ mean ≥ 0; the deviation is at most the distance to the active segment; the time
     outside is at most the run time; the distance outside at most the distance travelled."""
     paths = _paths(seed, 4)
-    r = simulate(
-        paths, controllers.get(name), settings=SimSettings(corridor=corridor), trace=True
-    )
+    r = simulate(paths, controllers.get(name), settings=SimSettings(corridor=corridor), trace=True)
     for j, path in enumerate(paths):
         m = r.run.row(j)
         t = r.trace.for_robot(j)
@@ -225,8 +223,10 @@ def test_properties(seed: int, corridor: float, name: str) -> None:
         wp = path.waypoints
         k = t["waypoint"]
         active = np.array(
-            [distances(wp[kk - 1 : kk + 1], t["x"][i : i + 1], t["y"][i : i + 1])[0][0]
-             for i, kk in enumerate(k)]
+            [
+                distances(wp[kk - 1 : kk + 1], t["x"][i : i + 1], t["y"][i : i + 1])[0][0]
+                for i, kk in enumerate(k)
+            ]
         )
         assert m["max_path_deviation"] <= active.max() + 1e-12
         assert m["mean_path_deviation"] <= (active[:-1].mean() if m["steps"] else active[0]) + 1e-9
@@ -339,9 +339,7 @@ def test_legs_carry_the_run_metrics(sweep_log: str) -> None:
     assert (j["l_over"] == j["max_overshoot"]).all()
     np.testing.assert_allclose(j["l_out"] * j["dt"], j["time_outside_corridor"], rtol=1e-12)
     np.testing.assert_allclose(j["l_sum"] / j["steps"], j["mean_path_deviation"], rtol=1e-12)
-    np.testing.assert_allclose(
-        j["l_dist"], j["distance_outside_corridor"], rtol=1e-12, atol=1e-9
-    )
+    np.testing.assert_allclose(j["l_dist"], j["distance_outside_corridor"], rtol=1e-12, atol=1e-9)
     assert legs.filter(pl.col("leg") == 0)["corner_cut"].is_nan().all()
     assert (log.runs["corridor"] == 6.0).all() if "corridor" in log.runs.columns else True
 

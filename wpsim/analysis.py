@@ -590,7 +590,12 @@ def turn_table(
 
 
 #: Per-turn safety columns with a t-interval (``_ci_low``/``_ci_high``) in :func:`turn_table`.
-_SAFETY_T = ("mean_corner_cut", "mean_overshoot", "time_outside_corridor", "distance_outside_corridor")
+_SAFETY_T = (
+    "mean_corner_cut",
+    "mean_overshoot",
+    "time_outside_corridor",
+    "distance_outside_corridor",
+)
 #: The per-turn safety columns of :func:`turn_table` (after :data:`TURN_COLUMNS`).
 TURN_SAFETY_COLUMNS: tuple[str, ...] = (
     "max_corner_cut",

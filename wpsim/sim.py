@@ -52,7 +52,6 @@ from wpsim.controllers.base import Controller, Reference
 from wpsim.errors import Pose, TrackingError, heading_error
 from wpsim.kernel import build, engine
 from wpsim.kernel import stages as st
-from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.kernel.phases import (
     E_CH,
     E_COSE,
@@ -72,6 +71,7 @@ from wpsim.kernel.phases import (
     R_WX,
     R_WY,
 )
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.metrics import RunMetrics
 from wpsim.paths import PathBatch, Polyline
 from wpsim.robot import PAPER, Robot

@@ -9,10 +9,14 @@ Examples::
 
 The output is a table of the metrics of :mod:`wpsim.metrics` with their units, or with
 ``--json`` one JSON object: the metrics of :meth:`wpsim.metrics.RunMetrics.row` at the top level
-(``time_to_goal`` is null if the robot did not arrive), plus ``controller``, ``gains``, ``path``,
-``settings`` (with ``corridor``, the safety metrics' corridor half-width, mm), ``kernel`` (``engine``: "fused" or "batched"; ``compile_seconds``: time spent
-compiling the step kernel, or loading it from the on-disk cache; ``compiled_from_cache``) and
-``units``.
+(``time_to_goal`` is null if the robot did not arrive; ``max_corner_cut`` and ``max_overshoot``
+are null for a path without turns), plus ``controller``, ``gains``, ``path``, ``settings``
+(with ``corridor``, the safety metrics' corridor half-width, mm, ``--corridor``), ``kernel``
+(``engine``: "fused" or "batched"; ``compile_seconds``: time spent compiling the step kernel,
+or loading it from the on-disk cache; ``compiled_from_cache``) and ``units``. The safety
+metrics (``max_path_deviation``, ``mean_path_deviation``, ``time_outside_corridor``,
+``distance_outside_corridor``, ``max_corner_cut``, ``max_overshoot``) are defined in
+:mod:`wpsim.kernel.safety`.
 """
 
 from __future__ import annotations

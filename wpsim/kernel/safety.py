@@ -204,7 +204,7 @@ def step(fs, ints, lane, xy, seg_cos, seg_sin, corridor):
     fs[lane, SF_X_PREV] = x
     fs[lane, SF_Y_PREV] = y
     if d > 0.0:
-        w, where = turn_of(seg_cos, seg_sin, p, last, j, side, along, length)
+        _w, where = turn_of(seg_cos, seg_sin, p, last, j, side, along, length)
         if where > 0:
             fs[lane, SF_CUT] = max(fs[lane, SF_CUT], d)
         elif where < 0:

@@ -134,7 +134,8 @@ class _Legs:
         self.count = batch.count
         # the safety metrics per leg and turn (wpsim.safety), on the rows' true pose
         self.safety = LegSafety(
-            batch.xy.shape[1], float(infos[0].get("corridor", DEFAULT_CORRIDOR))  # type: ignore[arg-type]
+            batch.xy.shape[1],
+            float(infos[0].get("corridor", DEFAULT_CORRIDOR)),  # type: ignore[arg-type]
         )
         self.polylines = tuple(
             np.ascontiguousarray(a, dtype=t)
