@@ -341,7 +341,7 @@ def test_legs_carry_the_run_metrics(sweep_log: str) -> None:
     np.testing.assert_allclose(j["l_sum"] / j["steps"], j["mean_path_deviation"], rtol=1e-12)
     np.testing.assert_allclose(j["l_dist"], j["distance_outside_corridor"], rtol=1e-12, atol=1e-9)
     assert legs.filter(pl.col("leg") == 0)["corner_cut"].is_nan().all()
-    assert (log.runs["corridor"] == 6.0).all() if "corridor" in log.runs.columns else True
+    assert (log.runs["corridor"] == 6.0).all()
 
 
 def test_aggregation_reports_safety_per_turn(sweep_log: str) -> None:

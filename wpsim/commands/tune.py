@@ -55,6 +55,7 @@ import sys
 
 from wpsim.cli import UsageError
 from wpsim.commands import _common
+from wpsim.commands.run import corridor_width
 from wpsim.progress import Progress
 from wpsim.tune.compare import (
     DEFAULT_SEEDS,
@@ -164,6 +165,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _add_optimiser_options(parser.add_argument_group("optimiser"))
     _add_path_options(parser)
     _common.add_settings_options(parser, unset=True)
+    parser.add_argument(
+        "--corridor",
+        type=corridor_width,
+        default=None,
+        metavar="W",
+        help="half-width of the safety metrics' corridor around the path, mm (default 20)",
+    )
     _common.add_robot_option(parser, unset=True)
     _add_output_options(parser.add_argument_group("output"))
     parser.set_defaults(func=run)

@@ -92,7 +92,7 @@ from wpsim.logs.mcapio import (
     read_chunk,
 )
 from wpsim.logs.writer import COLUMNS_NAME, METADATA_NAME, ROBOT_FIELDS
-from wpsim.metrics import METRIC_COLUMNS
+from wpsim.metrics import METRIC_COLUMNS, SAFETY_COLUMNS
 
 #: Trace columns and dtypes, in table order.
 TRACE_SCHEMA: dict[str, pl.DataType] = {
@@ -309,6 +309,11 @@ def _decode_metrics(mf: McapFile, blobs: list[bytes]) -> dict[str, np.ndarray]:
         return {f.name: rec[f.name] for f in schemas.RUN_METRICS.fields}
     try:
         rows = [pb.decode(schemas.RUN_METRICS, b) for b in blobs]
+        # a log written before the safety metrics: NaN (unknown), not the proto3 default 0
+        first = min(f.number for f in schemas.RUN_METRICS.fields if f.name in SAFETY_COLUMNS)
+        for r, b in zip(rows, blobs, strict=True):
+            if all(number < first for number, *_ in pb.iter_fields(b)):
+                r.update(dict.fromkeys(SAFETY_COLUMNS, np.nan))
     except (pb.ProtobufError, UnicodeDecodeError) as exc:
         raise _corrupt(mf, exc) from None
     return {f.name: np.array([r[f.name] for r in rows]) for f in schemas.RUN_METRICS.fields}

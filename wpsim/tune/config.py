@@ -7,7 +7,8 @@ A tuning file is TOML whose keys are the long flags of ``wpsim tune`` without th
 ``validation-replicates``, ``allow-timeouts``, ``normalisation``; the training and test paths
 (at most one of ``scenario``, ``sweep``, ``waypoints``; ``turn-deg``, ``leg``, ``n-paths``,
 ``test-paths``, ``path-seed``, ``spec``, ``n-waypoints``, ``segment-length``, ``turn-range``);
-the simulation settings ``dt``, ``tolerance``, ``t-max``, ``integrator``, ``robot``; ``out`` (the
+the simulation settings ``dt``, ``tolerance``, ``t-max``, ``integrator``, ``corridor`` (the
+safety metrics' corridor half-width, mm), ``robot``; ``out`` (the
 output directory) and ``allow-large``. File names are relative to the working directory. A file
 describes one tuning; the command line's ``--compare`` and ``--seeds`` repeat it for both paper
 controllers or for several seeds, and ``--json``, ``--rows``, ``--no-log``, ``--progress`` only
@@ -34,6 +35,7 @@ from wpsim import budget, configfile, defaults
 from wpsim import paths as _paths
 from wpsim._types import F64
 from wpsim.controllers import Controller, get
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.paths import Polyline
 from wpsim.robot import PAPER, PRESETS, Robot
 from wpsim.sim import INTEGRATORS, SimSettings
@@ -366,6 +368,7 @@ class TuneKeys:
     tolerance: float | None = None
     t_max: float | None = None
     integrator: str | None = None
+    corridor: float | None = None
     robot: str | None = None
     out: str | None = None
     allow_large: bool | None = None
@@ -411,6 +414,7 @@ class TuneKeys:
             tolerance=t.get("tolerance", c.positive),
             t_max=t.get("t-max", c.positive),
             integrator=t.get("integrator", c.choice(INTEGRATORS)),
+            corridor=t.get("corridor", c.nonnegative),
             robot=t.get("robot", c.choice(sorted(PRESETS))),
             out=t.get("out", c.text),
             allow_large=t.get("allow-large", c.boolean),
@@ -486,6 +490,7 @@ class TuneKeys:
             tolerance=defaults.TOLERANCE if self.tolerance is None else self.tolerance,
             t_max=self.t_max,
             integrator=defaults.INTEGRATOR if self.integrator is None else self.integrator,
+            corridor=DEFAULT_CORRIDOR if self.corridor is None else self.corridor,
         )
         self._check_size(scenario, spec, settings, robot)
         rng = np.random.default_rng(0 if self.path_seed is None else self.path_seed)
