@@ -586,7 +586,7 @@ def turn_table(
             *((c, "n_runs") for c in _SAFETY_T),
         ],
     )
-    return table.select(TURN_COLUMNS, *(TURN_SAFETY_COLUMNS if safety else ())).sort(keys)
+    return table.select(*TURN_COLUMNS, *(TURN_SAFETY_COLUMNS if safety else ())).sort(keys)
 
 
 #: Per-turn safety columns with a t-interval (``_ci_low``/``_ci_high``) in :func:`turn_table`.
@@ -813,7 +813,7 @@ def scenario_table(runs: pl.DataFrame, *, safety: bool = False) -> pl.DataFrame:
             *(((c, "n_runs") for c in _SCENARIO_SAFETY_T) if safety else ()),
         ],
     )
-    return table.select(SCENARIO_COLUMNS, *(SCENARIO_SAFETY_COLUMNS if safety else ())).sort(keys)
+    return table.select(*SCENARIO_COLUMNS, *(SCENARIO_SAFETY_COLUMNS if safety else ())).sort(keys)
 
 
 def recompute_metrics(runs: pl.DataFrame, trace: pl.LazyFrame) -> pl.DataFrame:
