@@ -358,8 +358,19 @@ def test_aggregation_reports_safety_per_turn(sweep_log: str) -> None:
         want = turn.filter(pl.col("controller") == c)["max_corner_cut"].max()
         got = row.filter(pl.col("controller") == c)["max_corner_cut"].max()
         assert got >= want
-    scen = analysis.scenario_table(src.runs)
-    assert "max_path_deviation" in scen.columns
+    scen = analysis.scenario_table(src.runs, safety=True)
+    assert list(scen.columns[-len(analysis.SCENARIO_SAFETY_COLUMNS) :]) == list(
+        analysis.SCENARIO_SAFETY_COLUMNS
+    )
+    assert list(analysis.scenario_table(src.runs).columns) == list(analysis.SCENARIO_COLUMNS)
+    big = scen.filter(pl.col("scenario") == "turn-135")
+    for c in ("standard", "new"):
+        runs = turn.filter(pl.col("controller") == c)
+        got = big.filter(pl.col("controller") == c)
+        assert got["max_overshoot"].item() == runs["max_overshoot"].max()
+        assert got["time_outside_corridor"].item() == pytest.approx(
+            runs["time_outside_corridor"].mean()
+        )
 
 
 # --------------------------------------------------------------------------- the CLI

@@ -69,7 +69,8 @@ def accumulate(
 ):
     """Add a block's rows (segment j: rows ``order[seg_start[j]:seg_start[j + 1]]`` of lane
     ``seg_lane[j]`` of the batch, in slot ``seg_slot[j]``, in step order) to the slots' sums;
-    ``k`` is each row's active waypoint, (x, y) its true position (mm)."""
+    ``k`` is each row's active waypoint, (x, y) its true position (mm). A row whose ``k`` is
+    not one of its polyline's waypoints 1 … M − 1 (only in hand-made logs) is left out."""
     for s in range(seg_slot.shape[0]):
         slot = seg_slot[s]
         p = seg_lane[s]
@@ -77,6 +78,8 @@ def accumulate(
         for jj in range(seg_start[s], seg_start[s + 1]):
             i = order[jj]
             leg = k[i] - 1
+            if leg < 0 or leg >= last:  # not a waypoint of the polyline (a hand-made log)
+                continue
             xi = x[i]
             yi = y[i]
             d, j, side, along, length, nr, bound, xr, yr = nearest(

@@ -77,7 +77,8 @@ MARGIN = 1e-6
 def segment_distance2(xy, seg_cos, seg_sin, p, j, x, y):
     """Squared distance from (x, y) to segment j of polyline row p (waypoint j − 1 to j), with
     the side u × (p − a) (> 0 left of the segment, mm), the position of the foot along it
-    (u · (p − a), mm) and its length (mm)."""
+    (u · (p − a), mm) and its length (mm). Branch-free: the foot clamped to the segment (the
+    clamps are min and max instructions; measured cheaper than branches in the fused kernel)."""
     ax = xy[p, j - 1, 0]
     ay = xy[p, j - 1, 1]
     c = seg_cos[p, j]
@@ -87,15 +88,10 @@ def segment_distance2(xy, seg_cos, seg_sin, p, j, x, y):
     along = c * ex + s * ey
     length = c * (xy[p, j, 0] - ax) + s * (xy[p, j, 1] - ay)
     side = c * ey - s * ex
-    if along <= 0.0:
-        d2 = ex * ex + ey * ey
-    elif along >= length:
-        fx = x - xy[p, j, 0]
-        fy = y - xy[p, j, 1]
-        d2 = fx * fx + fy * fy
-    else:
-        d2 = side * side
-    return d2, side, along, length
+    t = min(max(along, 0.0), length)
+    fx = ex - t * c
+    fy = ey - t * s
+    return fx * fx + fy * fy, side, along, length
 
 
 @numba.njit(inline="always")
@@ -129,11 +125,12 @@ def nearest(xy, seg_cos, seg_sin, p, last, x, y, near, bound, xr, yr):
     hi = min(near + 1, last)
     best, bj, side, along, length = _window_min(xy, seg_cos, seg_sin, p, lo, hi, x, y)
     d = math.sqrt(best)
-    if bound >= 0.0:
-        mx = x - xr
-        my = y - yr
-        if d <= bound - math.sqrt(mx * mx + my * my) - MARGIN:
-            return d, bj, side, along, length, near, bound, xr, yr
+    # the window holds the nearest segment if |p − p_r| ≤ bound − d − MARGIN (squared: no sqrt)
+    slack = bound - d - MARGIN
+    mx = x - xr
+    my = y - yr
+    if slack >= 0.0 and mx * mx + my * my <= slack * slack:
+        return d, bj, side, along, length, near, bound, xr, yr
     # a full scan: the nearest segment, then the bound on the others
     best, bj, side, along, length = _window_min(xy, seg_cos, seg_sin, p, 1, last, x, y)
     near = bj

@@ -443,14 +443,8 @@ def _tick(
             errv[1] = fs[lane, U_W]
             ctl[CTL_ERR_LANE] = lane
             return -1
-    # the safety metrics of the sample (on the true pose; a loop of their own: the nearest-point
-    # search's chain overlaps across lanes)
     corridor = par[P_CORRIDOR]
-    if par[P_SAFETY] != 0.0:
-        for lane in range(m):
-            if dead[lane]:
-                continue
-            safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
+    with_safety = par[P_SAFETY] != 0.0
     # phase B: limits, wheels (eq. 7, clip, eq. 5), metric sums, the end of a run
     for lane in range(m):
         if dead[lane]:
@@ -463,6 +457,8 @@ def _tick(
         v, w, wr, wl, clipped = wheels(v_c, w_c, a_v, a_w, b_v, b_w, wheel_max)
         cross = fs[lane, U_CROSS]
         accumulate(fs, lane, step, cross, v, w, v_r, v_c != v_cmd or w_c != w_cmd or clipped)
+        if with_safety:  # the safety metrics of the sample, on the true pose
+            safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
         x = fs[lane, X]
         y = fs[lane, Y]
         if tracing:
