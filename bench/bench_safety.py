@@ -6,9 +6,8 @@
 same session the same runs are timed with them switched off
 (``wpsim.kernel.engine.SAFETY_METRICS``, a benchmarking switch), alternating, CPU time, the
 minimum of :data:`ROUNDS` each. Stores ``ns_per_robot_step`` (with), ``ns_without``,
-``extra_ns_per_robot_step`` and ``ratio`` (with / without), and the number of full scans of the
-nearest-segment search per 1000 robot-steps is not counted here (see tests/test_safety.py,
-``test_window_search_is_exact``, which checks that the window does the work).
+``extra_ns_per_robot_step`` and ``ratio`` (with / without). That the nearest-segment window does
+the work (few full scans) is checked by tests/test_safety.py, ``test_window_search_is_exact``.
 
 The switched-off run still carries the safety metrics' lane state (13 more float64 rows per
 lane), so the ratio is the cost of the computation; the memory footprint's share is measured by
