@@ -741,7 +741,11 @@ class SweepLog:
         self._started = True
         sink._origin = origin
         w = self._writer
+        from wpsim.kernel.safety import DEFAULT_CORRIDOR
+
         for info in runs:
+            # a RunInfo from before the safety metrics: their default corridor (as its legs use)
+            info = {"corridor": DEFAULT_CORRIDOR, **info}
             self._emit(self._run_channel, origin, [pb.encode(schemas.RUN_INFO, info)])
             self._describe[int(info["run"])] = (  # type: ignore[call-overload]
                 f"{info['scenario']} {info['path']}, {info['controller']} "
