@@ -9,7 +9,9 @@ Examples::
 Two tables (definitions in :mod:`wpsim.analysis`): per controller, gain set and turn-angle bin,
 from the logs' per-leg statistics (``<stem>.turns.parquet``; the traces are not read, so a log
 written with ``--trace none`` aggregates the same), and per controller, gain set and scenario,
-from the per-run metrics (``<stem>.scenarios.parquet``); both also in ``<stem>.md``. ``<stem>``
+from the per-run metrics (``<stem>.scenarios.parquet``); the safety metrics per turn and per
+scenario (:mod:`wpsim.kernel.safety`) in ``<stem>.safety-turns.parquet`` and
+``<stem>.safety-scenarios.parquet``; all also in ``<stem>.md``. ``<stem>``
 is the log's name without ``.mcap`` (``aggregate`` for several logs); the files go next to the first
 log, or to ``--out``.
 An unfinished log (``.partial``, or with ``--recover`` a truncated one) is read up to its last
@@ -230,12 +232,21 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("no complete run in " + ", ".join(args.files) + " (nothing to aggregate)")
     turns = analysis.turn_table(src.runs, src.legs, bin_width=args.bin_width, safety=True)
     scen = analysis.scenario_table(src.runs, safety=True)
+    # the tables of before the safety metrics, and the safety columns in files of their own
+    turn_keys = ["controller", "gain_set", "turn_lo", "turn_hi", "n_runs"]
+    scen_keys = ["controller", "gain_set", "scenario", "n_runs"]
+    turn_safety = turns.select(*turn_keys, *analysis.TURN_SAFETY_COLUMNS)
+    scen_safety = scen.select(*scen_keys, *analysis.SCENARIO_SAFETY_COLUMNS)
+    turns = turns.select(analysis.TURN_COLUMNS)
+    scen = scen.select(analysis.SCENARIO_COLUMNS)
     stem = _stem(args.files[0]) if len(args.files) == 1 else "aggregate"
     out_dir = args.out if args.out is not None else os.path.dirname(args.files[0]) or "."
     os.makedirs(out_dir, exist_ok=True)
     base = os.path.join(out_dir, stem)
     turns.write_parquet(base + ".turns.parquet")
     scen.write_parquet(base + ".scenarios.parquet")
+    turn_safety.write_parquet(base + ".safety-turns.parquet")
+    scen_safety.write_parquet(base + ".safety-scenarios.parquet")
     md = [
         f"# Aggregate of {', '.join(os.path.basename(f) for f in args.files)}",
         "",
@@ -262,6 +273,10 @@ def run(args: argparse.Namespace) -> int:
         "in the turn's neighbourhood, and the time (s) and distance (mm) outside the corridor "
         "of the turn segment, from the legs; per scenario, from the per-run metrics.",
         "",
+        analysis.markdown(turn_safety),
+        "",
+        analysis.markdown(scen_safety),
+        "",
     ]
     with open(base + ".md", "w") as fh:
         fh.write("\n".join(md))
@@ -272,8 +287,11 @@ def run(args: argparse.Namespace) -> int:
     print(_scenario_text(scen))
     if turns.height:
         print("\nsafety per controller, gain set and turn angle (from the legs):")
-        print(_turn_safety_text(turns))
+        print(_turn_safety_text(turn_safety))
     print("\nsafety per controller, gain set and scenario (metrics per run, as logged):")
-    print(_scenario_safety_text(scen))
-    print(f"\nwrote {base}.turns.parquet, {base}.scenarios.parquet, {base}.md")
+    print(_scenario_safety_text(scen_safety))
+    print(
+        f"\nwrote {base}.turns.parquet, {base}.scenarios.parquet, {base}.safety-turns.parquet, "
+        f"{base}.safety-scenarios.parquet, {base}.md"
+    )
     return 0

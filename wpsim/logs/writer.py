@@ -301,10 +301,14 @@ class _ClosedLegs:
         extra = None
         if safety:
             runs, legs = legs_i[codec.L_RUN], legs_i[codec.L_LEG]
-            nan = np.full((len(LEG_COLUMNS), 1 + int(legs.max(initial=0))), np.nan)
+            nan = np.full(len(LEG_COLUMNS), np.nan)
+
+            def column(r: int, g: int) -> np.ndarray:
+                got = safety.get(r)
+                return got[:, g] if got is not None and 0 <= g < got.shape[1] else nan
+
             table = np.stack(
-                [safety.get(int(r), nan)[:, int(g)] for r, g in zip(runs, legs, strict=True)],
-                axis=1,
+                [column(int(r), int(g)) for r, g in zip(runs, legs, strict=True)], axis=1
             )
             extra = {name: table[c] for c, name in enumerate(LEG_COLUMNS)}
         return schemas.encode_legs(cols, legs_i[codec.L_HIST], pairs[0], pairs[1], extra)
