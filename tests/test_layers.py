@@ -30,6 +30,7 @@ LAYERS: dict[str, int] = {
     "wpsim.sim": 0,
     "wpsim.kernel": 0,
     "wpsim.metrics": 0,
+    "wpsim.safety": 0,
     "wpsim.controllers": 0,
     "wpsim.progress": 0,
     "wpsim.textformat": 0,
@@ -130,3 +131,16 @@ def test_the_checker_sees_upward_and_relative_imports() -> None:
     assert "wpsim.report.build" in names
     assert "wpsim.report.figures" in names
     assert all(_layer(n) == 3 for n in names if n.startswith("wpsim.report"))
+
+
+def test_subcommands_do_not_import_each_other() -> None:
+    """A subcommand module imports only the shared ``wpsim.commands._common``, never another
+    subcommand (what the options of several commands share lives there)."""
+    crossing = []
+    for path in sorted((PACKAGE / "commands").glob("*.py")):
+        module = _module_name(path)
+        for line, name in _imports(path.read_text(encoding="utf-8"), module, False):
+            sibling = name.startswith("wpsim.commands.") and name != module
+            if sibling and name != "wpsim.commands._common":
+                crossing.append(f"{path.name}:{line} imports {name}")
+    assert not crossing, "subcommands importing subcommands:\n" + "\n".join(crossing)

@@ -52,7 +52,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from wpsim import defaults, paths
+from wpsim import configfile, defaults, distributed, paths
 from wpsim._types import F64
 from wpsim.cli import UsageError
 from wpsim.controllers import BUILTIN, Controller, get
@@ -474,3 +474,43 @@ def start_from_args(args: argparse.Namespace) -> Pose | None:
         return None
     x, y, heading = args.start
     return Pose(np.array([x]), np.array([y]), np.array([heading]))
+
+
+def corridor_width(text: str) -> float:
+    """argparse ``type=``: a finite number >= 0 (mm)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0 (mm), got {text!r}")
+    return value
+
+
+_count = arg_type(lambda v: configfile.whole(v, 1), "count")
+_scheduler = arg_type(distributed.parse_scheduler, "address")
+
+
+def add_engine_options(parser: argparse.ArgumentParser, job: str) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS`` (:mod:`wpsim.distributed`), dests
+    ``workers`` and ``scheduler``, default None; shared by sweep, tune and reproduce."""
+    where = parser.add_argument_group(
+        "where it runs (default: every core of this machine, the fastest way)"
+    )
+    one = where.add_mutually_exclusive_group()
+    one.add_argument(
+        "--workers",
+        type=_count,
+        default=None,
+        metavar="N",
+        help=f"run the {job} on a local Dask cluster of N worker processes",
+    )
+    one.add_argument(
+        "--scheduler",
+        type=_scheduler,
+        default=None,
+        metavar="ADDRESS",
+        help=f"run the {job} on the Dask cluster whose scheduler is at ADDRESS "
+        "(tcp://host:8786); its workers need wpsim installed"
+        + (", and --out a directory on a filesystem they all mount" if job == "sweep" else ""),
+    )

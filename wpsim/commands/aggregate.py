@@ -11,11 +11,13 @@ Examples::
 Two tables (definitions in :mod:`wpsim.analysis`): per controller, gain set and turn-angle bin,
 from the logs' per-leg statistics (``<stem>.turns.parquet``; the traces are not read, so a log
 written with ``--trace none`` aggregates the same), and per controller, gain set and scenario,
-from the per-run metrics (``<stem>.scenarios.parquet``); both also in ``<stem>.md``. ``<stem>``
-is the log's name without ``.mcap`` (a sharded sweep's: its directory's name; ``aggregate`` for
-several logs); the files go next to the first log, or to ``--out``. A shard directory, or a
-quoted glob of shards, is one sweep (:mod:`wpsim.logs.shards`); tables sort by run, so they are
-the same whether a sweep was written as one file or as shards, in whatever partition.
+from the per-run metrics (``<stem>.scenarios.parquet``); the safety metrics per turn and per
+scenario (:mod:`wpsim.kernel.safety`) in ``<stem>.safety-turns.parquet`` and
+``<stem>.safety-scenarios.parquet``; all also in ``<stem>.md``. ``<stem>`` is the log's name
+without ``.mcap`` (a sharded sweep's: its directory's name; ``aggregate`` for several logs); the
+files go next to the first log, or to ``--out``. A shard directory, or a quoted glob of shards,
+is one sweep (:mod:`wpsim.logs.shards`); tables sort by run, so they are the same whether a
+sweep was written as one file or as shards, in whatever partition.
 An unfinished log (``.partial``, or with ``--recover`` a truncated one) is read up to its last
 complete chunk; the command says how many complete runs it recovered and uses those.
 """
@@ -143,6 +145,68 @@ def _turn_text(df: pl.DataFrame) -> str:
     return _common.text_table(header, [list(r) for r in rows], align="lllr")
 
 
+def _fmt(values: pl.Series, fmt: str = ".3g") -> list[str]:
+    return ["-" if v is None or v != v else format(v, fmt) for v in values]
+
+
+def _turn_safety_text(df: pl.DataFrame) -> str:
+    rows = zip(
+        df["controller"],
+        df["gain_set"],
+        [f"{lo:g}-{hi:g}" for lo, hi in zip(df["turn_lo"], df["turn_hi"], strict=True)],
+        [str(n) for n in df["n_runs"]],
+        _ci(df, "mean_corner_cut", ".3g"),
+        _fmt(df["max_corner_cut"]),
+        _ci(df, "mean_overshoot", ".3g"),
+        _fmt(df["max_overshoot"]),
+        _ci(df, "time_outside_corridor", ".3g"),
+        _ci(df, "distance_outside_corridor", ".3g"),
+        strict=True,
+    )
+    header = [
+        "controller",
+        "gains",
+        "turn (deg)",
+        "runs",
+        "corner cut mm [95% CI]",
+        "max cut",
+        "overshoot mm [95% CI]",
+        "max overshoot",
+        "outside s [95% CI]",
+        "outside mm [95% CI]",
+    ]
+    return _common.text_table(header, [list(r) for r in rows], align="lllr")
+
+
+def _scenario_safety_text(df: pl.DataFrame) -> str:
+    rows = zip(
+        df["controller"],
+        df["gain_set"],
+        df["scenario"],
+        [str(n) for n in df["n_runs"]],
+        _ci(df, "mean_path_deviation", ".3g"),
+        _fmt(df["max_path_deviation"]),
+        _ci(df, "time_outside_corridor", ".3g"),
+        _ci(df, "distance_outside_corridor", ".3g"),
+        _fmt(df["max_corner_cut"]),
+        _fmt(df["max_overshoot"]),
+        strict=True,
+    )
+    header = [
+        "controller",
+        "gains",
+        "scenario",
+        "runs",
+        "mean deviation mm [95% CI]",
+        "max deviation",
+        "outside s [95% CI]",
+        "outside mm [95% CI]",
+        "max cut",
+        "max overshoot",
+    ]
+    return _common.text_table(header, [list(r) for r in rows], align="lllr")
+
+
 def _scenario_text(df: pl.DataFrame) -> str:
     rows = zip(
         df["controller"],
@@ -188,8 +252,15 @@ def run(args: argparse.Namespace) -> int:
     complete = src.runs.filter(pl.col("complete"))
     if complete.height == 0:
         raise UsageError("no complete run in " + ", ".join(args.files) + " (nothing to aggregate)")
-    turns = analysis.turn_table(src.runs, src.legs, bin_width=args.bin_width)
-    scen = analysis.scenario_table(src.runs)
+    turns = analysis.turn_table(src.runs, src.legs, bin_width=args.bin_width, safety=True)
+    scen = analysis.scenario_table(src.runs, safety=True)
+    # the tables of before the safety metrics, and the safety columns in files of their own
+    turn_keys = ["controller", "gain_set", "turn_lo", "turn_hi", "n_runs"]
+    scen_keys = ["controller", "gain_set", "scenario", "n_runs"]
+    turn_safety = turns.select(*turn_keys, *analysis.TURN_SAFETY_COLUMNS)
+    scen_safety = scen.select(*scen_keys, *analysis.SCENARIO_SAFETY_COLUMNS)
+    turns = turns.select(analysis.TURN_COLUMNS)
+    scen = scen.select(analysis.SCENARIO_COLUMNS)
     stem = _stem(args.files[0]) if len(args.files) == 1 else "aggregate"
     first = _sweep_dir(args.files[0]) or args.files[0]
     out_dir = args.out if args.out is not None else os.path.dirname(first) or "."
@@ -197,6 +268,8 @@ def run(args: argparse.Namespace) -> int:
     base = os.path.join(out_dir, stem)
     turns.write_parquet(base + ".turns.parquet")
     scen.write_parquet(base + ".scenarios.parquet")
+    turn_safety.write_parquet(base + ".safety-turns.parquet")
+    scen_safety.write_parquet(base + ".safety-scenarios.parquet")
     md = [
         f"# Aggregate of {', '.join(os.path.basename(f) for f in args.files)}",
         "",
@@ -218,6 +291,15 @@ def run(args: argparse.Namespace) -> int:
         "",
         analysis.markdown(scen),
         "",
+        "Safety metrics (definitions in wpsim.kernel.safety; corridor half-width in the runs "
+        "table, column corridor): per turn, the deepest corner cut and largest overshoot (mm) "
+        "in the turn's neighbourhood, and the time (s) and distance (mm) outside the corridor "
+        "of the turn segment, from the legs; per scenario, from the per-run metrics.",
+        "",
+        analysis.markdown(turn_safety),
+        "",
+        analysis.markdown(scen_safety),
+        "",
     ]
     with open(base + ".md", "w") as fh:
         fh.write("\n".join(md))
@@ -226,5 +308,13 @@ def run(args: argparse.Namespace) -> int:
     print(_turn_text(turns) if turns.height else "(no turn segments)")
     print("\nper controller, gain set and scenario (metrics per run, as logged):")
     print(_scenario_text(scen))
-    print(f"\nwrote {base}.turns.parquet, {base}.scenarios.parquet, {base}.md")
+    if turns.height:
+        print("\nsafety per controller, gain set and turn angle (from the legs):")
+        print(_turn_safety_text(turn_safety))
+    print("\nsafety per controller, gain set and scenario (metrics per run, as logged):")
+    print(_scenario_safety_text(scen_safety))
+    print(
+        f"\nwrote {base}.turns.parquet, {base}.scenarios.parquet, {base}.safety-turns.parquet, "
+        f"{base}.safety-scenarios.parquet, {base}.md"
+    )
     return 0

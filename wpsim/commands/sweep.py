@@ -39,7 +39,7 @@ import os
 import shlex
 import sys
 
-from wpsim import configfile, defaults, distributed
+from wpsim import configfile, defaults
 from wpsim.cli import UsageError
 from wpsim.commands import _common
 from wpsim.logs.mcapio import ZSTD_LEVEL
@@ -63,7 +63,6 @@ _seeds = _common.arg_type(parse_seeds, "seeds")
 _count = _common.arg_type(lambda v: configfile.whole(v, 1), "count")
 _int = _common.arg_type(configfile.whole, "int")
 _nonnegative = _common.arg_type(configfile.nonnegative, "nonnegative")
-_scheduler = _common.arg_type(distributed.parse_scheduler, "address")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -144,32 +143,7 @@ def add_options(parser: argparse.ArgumentParser) -> None:
     )
     _add_run_options(parser.add_argument_group("runs"))
     _add_simulation_options(parser.add_argument_group("simulation settings"))
-    add_engine_options(parser, "sweep")
-
-
-def add_engine_options(parser: argparse.ArgumentParser, job: str) -> None:
-    """``--workers N`` and ``--scheduler ADDRESS`` (:mod:`wpsim.distributed`), dests
-    ``workers`` and ``scheduler``, default None; shared by sweep, tune and reproduce."""
-    where = parser.add_argument_group(
-        "where it runs (default: every core of this machine, the fastest way)"
-    )
-    one = where.add_mutually_exclusive_group()
-    one.add_argument(
-        "--workers",
-        type=_count,
-        default=None,
-        metavar="N",
-        help=f"run the {job} on a local Dask cluster of N worker processes",
-    )
-    one.add_argument(
-        "--scheduler",
-        type=_scheduler,
-        default=None,
-        metavar="ADDRESS",
-        help=f"run the {job} on the Dask cluster whose scheduler is at ADDRESS "
-        "(tcp://host:8786); its workers need wpsim installed"
-        + (", and --out a directory on a filesystem they all mount" if job == "sweep" else ""),
-    )
+    _common.add_engine_options(parser, "sweep")
 
 
 def _add_run_options(what: argparse._ArgumentGroup) -> None:
@@ -268,6 +242,13 @@ def _add_simulation_options(sim: argparse._ArgumentGroup) -> None:
         choices=INTEGRATORS,
         default=None,
         help=f"posture update (default {defaults.INTEGRATOR})",
+    )
+    sim.add_argument(
+        "--corridor",
+        type=_common.corridor_width,
+        default=None,
+        metavar="W",
+        help="half-width of the safety metrics' corridor around the path, mm (default 20)",
     )
     sim.add_argument(
         "--robot",

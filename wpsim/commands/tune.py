@@ -55,7 +55,6 @@ import sys
 
 from wpsim.cli import UsageError
 from wpsim.commands import _common
-from wpsim.commands.sweep import add_engine_options
 from wpsim.progress import Progress
 from wpsim.tune.compare import (
     DEFAULT_SEEDS,
@@ -167,9 +166,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common.add_settings_options(
         parser, unset=True, t_max_default=f"{TUNE_TIME_FACTOR:g} x the longest path / v_r"
     )
+    parser.add_argument(
+        "--corridor",
+        type=_common.corridor_width,
+        default=None,
+        metavar="W",
+        help="half-width of the safety metrics' corridor around the path, mm (default 20)",
+    )
     _common.add_robot_option(parser, unset=True)
     _add_output_options(parser.add_argument_group("output"))
-    add_engine_options(parser, "swarm's evaluations (split over the workers each iteration)")
+    _common.add_engine_options(
+        parser, "swarm's evaluations (split over the workers each iteration)"
+    )
     parser.set_defaults(func=run)
     parser.epilog = (
         f"t_max defaults to {TUNE_TIME_FACTOR:g} x the longest training path / v_r (50 s on the "

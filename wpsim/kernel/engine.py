@@ -28,12 +28,17 @@ import numpy as np
 
 from wpsim._types import F64, I64
 from wpsim.kernel import stages as st
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.paths import PathBatch
 
 #: Robots in flight per worker of the fused kernel (see bench/bench_scaling.py for the sweep
 #: over lane counts that chose it: fewer lanes keep a worker's state in L1/L2, more lanes
 #: overlap more robots' dependency chains).
 FUSED_LANES = 256
+#: Compute the safety metrics (:mod:`wpsim.kernel.safety`). A benchmarking switch only
+#: (``bench/bench_safety.py`` measures their cost against a run without them): with it off,
+#: the safety metrics of the runs are meaningless.
+SAFETY_METRICS = True
 #: Robots per step of the batched path (numpy's per-call overhead wants big batches).
 BATCHED_LANES = 16384
 #: Trace rows buffered per worker before they go to the sink.
@@ -96,8 +101,11 @@ class Runs:
         )
 
 
-def parameters(robot: object, dt: float, tolerance: float, exact: bool) -> F64:
-    """The kernels' ``par`` array of a robot (:class:`wpsim.robot.Robot`) and settings."""
+def parameters(
+    robot: object, dt: float, tolerance: float, exact: bool, corridor: float = DEFAULT_CORRIDOR
+) -> F64:
+    """The kernels' ``par`` array of a robot (:class:`wpsim.robot.Robot`) and settings
+    (``corridor``: the safety metrics' corridor half-width, mm)."""
     d_w, w_t = float(robot.wheel_diameter), float(robot.wheel_track)  # type: ignore[attr-defined]
     par = np.zeros(st.N_PAR)
     par[st.P_DT] = float(dt)
@@ -114,6 +122,8 @@ def parameters(robot: object, dt: float, tolerance: float, exact: bool) -> F64:
     par[st.P_W_R] = float(robot.omega_ref)  # type: ignore[attr-defined]
     par[st.P_HALF_DT] = 0.5 * float(dt)
     par[st.P_EXACT] = 1.0 if exact else 0.0
+    par[st.P_CORRIDOR] = float(corridor)
+    par[st.P_SAFETY] = 1.0 if SAFETY_METRICS else 0.0
     return par
 
 

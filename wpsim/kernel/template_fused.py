@@ -19,7 +19,7 @@ import math
 
 import numba
 
-from wpsim.kernel import phases
+from wpsim.kernel import phases, safety
 from wpsim.kernel.records import Ref
 from wpsim.kernel.stages import (
     ARRIVED,
@@ -43,6 +43,8 @@ from wpsim.kernel.stages import (
     P_A_V,
     P_A_W,
     P_B_V,
+    P_CORRIDOR,
+    P_SAFETY,
     P_B_W,
     P_DT,
     P_EXACT,
@@ -441,6 +443,8 @@ def _tick(
             errv[1] = fs[lane, U_W]
             ctl[CTL_ERR_LANE] = lane
             return -1
+    corridor = par[P_CORRIDOR]
+    with_safety = par[P_SAFETY] != 0.0
     # phase B: limits, wheels (eq. 7, clip, eq. 5), metric sums, the end of a run
     for lane in range(m):
         if dead[lane]:
@@ -453,6 +457,8 @@ def _tick(
         v, w, wr, wl, clipped = wheels(v_c, w_c, a_v, a_w, b_v, b_w, wheel_max)
         cross = fs[lane, U_CROSS]
         accumulate(fs, lane, step, cross, v, w, v_r, v_c != v_cmd or w_c != w_cmd or clipped)
+        if with_safety:  # the safety metrics of the sample, on the true pose
+            safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
         x = fs[lane, X]
         y = fs[lane, Y]
         if tracing:

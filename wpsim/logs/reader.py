@@ -27,6 +27,7 @@ path_length            Float64         mm
 start_x/_y/_heading    Float64         start pose, mm, mm, rad
 dt, tolerance, t_max   Float64         s, mm (d_T of eq. 11), s
 integrator             String          euler or exact
+corridor               Float64         the safety metrics' corridor half-width, mm
 v_ref                  Float64         v_r, mm/s
 (metrics)              see wpsim.metrics.METRIC_COLUMNS; null for an incomplete run;
                                        time_to_goal null when the robot did not arrive
@@ -91,7 +92,7 @@ from wpsim.logs.mcapio import (
     read_chunk,
 )
 from wpsim.logs.writer import COLUMNS_NAME, METADATA_NAME, ROBOT_FIELDS
-from wpsim.metrics import METRIC_COLUMNS
+from wpsim.metrics import METRIC_COLUMNS, SAFETY_COLUMNS
 
 if TYPE_CHECKING:
     from wpsim.logs.shards import ShardedLog
@@ -128,6 +129,7 @@ _RUN_INFO_COLUMNS: dict[str, pl.DataType] = {
     "tolerance": pl.Float64(),
     "t_max": pl.Float64(),
     "integrator": pl.String(),
+    "corridor": pl.Float64(),
     "v_ref": pl.Float64(),
     "robot_model": pl.String(),
     **{name: pl.Float64() for name in ROBOT_FIELDS if name not in ("robot_model", "v_ref")},
@@ -310,6 +312,11 @@ def _decode_metrics(mf: McapFile, blobs: list[bytes]) -> dict[str, np.ndarray]:
         return {f.name: rec[f.name] for f in schemas.RUN_METRICS.fields}
     try:
         rows = [pb.decode(schemas.RUN_METRICS, b) for b in blobs]
+        # a log written before the safety metrics: NaN (unknown), not the proto3 default 0
+        first = min(f.number for f in schemas.RUN_METRICS.fields if f.name in SAFETY_COLUMNS)
+        for r, b in zip(rows, blobs, strict=True):
+            if all(number < first for number, *_ in pb.iter_fields(b)):
+                r.update(dict.fromkeys(SAFETY_COLUMNS, np.nan))
     except (pb.ProtobufError, UnicodeDecodeError) as exc:
         raise _corrupt(mf, exc) from None
     return {f.name: np.array([r[f.name] for r in rows]) for f in schemas.RUN_METRICS.fields}
