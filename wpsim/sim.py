@@ -414,7 +414,6 @@ def simulate(
         nlim=np.ascontiguousarray(n_limit, dtype=np.int64),
         gains=g,
         par=engine.parameters(robot, dt, settings.tolerance, exact),
-        coefs=st.taylor_table(w_max * dt * (0.5 if exact else 1.0)),
         memory_size=int(controller.memory_size),
         work=float(np.minimum(n_limit + 1.0, 1.5 * nominal + 1.0).sum()),
     )
@@ -427,7 +426,12 @@ def simulate(
 
     law = compiled_law(controller)
     if law is not None:
-        kernel = build.fused(law, tuple(getattr(controller, "law_options", ())), engine.warm_fused)
+        kernel = build.fused(
+            law,
+            tuple(getattr(controller, "law_options", ())),
+            engine.warm_fused,
+            (("EXACT", exact),),
+        )
         if legacy or (user_sink and lanes is None and threads is None):
             n_threads, n_lanes = 1, n
         else:
@@ -483,7 +487,7 @@ def _work_queue(n: int, work: float) -> engine.Runs:
     """A stand-in queue of n runs (only its size and work are read, to validate ``threads``)."""
     z = np.zeros(n)
     zi = np.zeros(n, np.int64)
-    return engine.Runs(None, zi, z, z, z, z, z, zi, z[:, None], z, z, 0, work)  # type: ignore[arg-type]
+    return engine.Runs(None, zi, z, z, z, z, z, zi, z[:, None], z, 0, work)  # type: ignore[arg-type]
 
 
 def _callbacks(

@@ -14,8 +14,15 @@ import numba
 
 @numba.njit(inline="always")
 def wrap(a):
-    """Angle wrapped to [−π, π), rad."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+    """Angle wrapped to [−π, π), rad: (a + π) mod 2π − π (Python's modulo, sign of 2π).
+
+    For a + π in [0, 2π) the modulo is a + π itself (fmod is exact and leaves it unchanged), so
+    that case skips it: the same bits, without the fmod call (measured 7 ns, and a call spills
+    every live floating-point register)."""
+    t = a + math.pi
+    if 0.0 <= t < 2.0 * math.pi:
+        return t - math.pi
+    return t % (2.0 * math.pi) - math.pi
 
 
 @numba.njit(inline="always")

@@ -109,16 +109,26 @@ def rpp_law(
     # distance to the goal, so only a robot closer than approach_dist needs it
     gx = ref.path[ref.last_index, 0]
     gy = ref.path[ref.last_index, 1]
-    d_goal = math.hypot(gx - err.x, gy - err.y)
-    if d_goal < approach_dist and remaining_length(err, ref) < approach_dist:
-        v = min(v, max(v * d_goal / approach_dist, min_approach))
+    ex = gx - err.x
+    ey = gy - err.y
+    # d_goal = hypot(ex, ey) is needed only below approach_dist: farther away (by a margin far
+    # above the roundings of hypot and of ex² + ey²) it is skipped, with the same decision
+    if ex * ex + ey * ey <= approach_dist * approach_dist * (1.0 + 1e-9):
+        d_goal = math.hypot(ex, ey)
+        if d_goal < approach_dist and remaining_length(err, ref) < approach_dist:
+            v = min(v, max(v * d_goal / approach_dist, min_approach))
     # 4. ω = v κ, with the curvature kept when ω would exceed ω_max
     omega = v * kappa
     if abs(omega) > w_max:
         v = w_max / abs_k
         omega = w_max if kappa > 0.0 else -w_max
     # 5. rotate to heading
-    if use_rotate_to_heading:
+    # (atan2 decides only when the carrot may lie beyond rotate_min_angle: for x_r > 0,
+    # |α| = atan(|y_r| / x_r) ≤ |y_r| / x_r, so below the margin the decision is the same and
+    # the atan2 call, 19 ns, is skipped)
+    if use_rotate_to_heading and not (
+        x_r > 0.0 and abs(y_r) < x_r * rotate_min_angle * (1.0 - 1e-9)
+    ):
         alpha = math.atan2(y_r, x_r)
         if abs(alpha) > rotate_min_angle:
             v = 0.0

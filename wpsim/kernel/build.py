@@ -138,8 +138,13 @@ def _literal(value: object) -> str:
     raise TypeError(f"law options must be finite bools, ints or floats, got {value!r}")
 
 
-def _law_block(where: tuple[str, str] | None, options: tuple[object, ...]) -> str:
+def _law_block(
+    where: tuple[str, str] | None,
+    options: tuple[object, ...],
+    flags: tuple[tuple[str, object], ...] = (),
+) -> str:
     args = "".join(f", {_literal(o)}" for o in options)
+    consts = "".join(f"{name} = {_literal(value)}\n" for name, value in flags)
     if where is None:
         head = "_law_source = __wpsim_law__  # noqa: F821 (injected before execution)"
     else:
@@ -162,14 +167,20 @@ def _call_law(err, ref, gains, memory):
     return _law(err, ref, gains, memory{args})
 
 
+# compile-time flags of this kernel (numba freezes module globals into the compiled code)
+{consts}
 {_END}"""
 
 
-def _fused_source(where: tuple[str, str] | None, options: tuple[object, ...]) -> str:
+def _fused_source(
+    where: tuple[str, str] | None,
+    options: tuple[object, ...],
+    flags: tuple[tuple[str, object], ...],
+) -> str:
     template = (_HERE / "template_fused.py").read_text()
     head, rest = template.split(_BEGIN)
     _, tail = rest.split(_END)
-    return head + _law_block(where, options) + tail
+    return head + _law_block(where, options, flags) + tail
 
 
 def _write_once(path: Path, text: str) -> None:
@@ -211,10 +222,16 @@ def _compiled(module: types.ModuleType, names: tuple[str, ...], warm: object) ->
     )
 
 
-def fused(law: object, options: tuple[object, ...], warm: object) -> Kernel:
+def fused(
+    law: object,
+    options: tuple[object, ...],
+    warm: object,
+    flags: tuple[tuple[str, object], ...] = (),
+) -> Kernel:
     """The fused kernel of ``law`` with its variant ``options`` (literals passed after
-    ``memory``), compiled or loaded; ``warm(module)`` calls ``module.run`` once on dummy
-    arguments of the real types."""
+    ``memory``) and the compile-time ``flags`` of the template (name, literal) pairs, compiled
+    or loaded; ``warm(module)`` calls ``module.run`` once on dummy arguments of the real
+    types."""
     fn = law_function(law)
     where = _importable(fn)
     h = hashlib.sha256(_SOURCES_HASH.encode())
@@ -225,13 +242,14 @@ def fused(law: object, options: tuple[object, ...], warm: object) -> Kernel:
     else:
         h.update(f"{fn.__module__}.{fn.__qualname__}:{id(fn)}".encode())
     h.update(repr(tuple(options)).encode())
+    h.update(repr(tuple(flags)).encode())
     key = h.hexdigest()[:20]
     with _LOCK:
         if key in _LOADED:
             k = _LOADED[key]
             return Kernel(k.module, k.path, key, 0.0, k.cached)
         t0 = time.perf_counter()
-        source = _fused_source(where, tuple(options))
+        source = _fused_source(where, tuple(options), tuple(flags))
         stem = "".join(ch if ch.isalnum() else "_" for ch in fn.__name__)[:40]
         name = f"wpsim_kernel_{stem}_{key}"
         if where is None:

@@ -63,7 +63,7 @@ class Runs:
         x0, y0, th0: (R,) start pose, mm, mm, rad; c0, s0: (R,) its cos θ and sin θ.
         nlim: (R,) index of the last step allowed.
         gains: (R, K) gains.
-        par: (N_PAR,) parameters (:func:`parameters`); coefs: the Taylor table.
+        par: (N_PAR,) parameters (:func:`parameters`).
         memory_size: float64 values of controller memory per run.
         work: estimated robot-steps of all runs (for the choice of threads).
     """
@@ -78,7 +78,6 @@ class Runs:
     nlim: I64
     gains: F64
     par: F64
-    coefs: F64
     memory_size: int
     work: float
 
@@ -97,7 +96,9 @@ class Runs:
 
 
 def parameters(robot: object, dt: float, tolerance: float, exact: bool) -> F64:
-    """The kernels' ``par`` array of a robot (:class:`wpsim.robot.Robot`) and settings."""
+    """The kernels' ``par`` array of a robot (:class:`wpsim.robot.Robot`) and settings (the
+    Taylor polynomials' lengths for the largest turn of one step, ω_max dt, or half of it for
+    the exact arc)."""
     d_w, w_t = float(robot.wheel_diameter), float(robot.wheel_track)  # type: ignore[attr-defined]
     par = np.zeros(st.N_PAR)
     par[st.P_DT] = float(dt)
@@ -114,6 +115,9 @@ def parameters(robot: object, dt: float, tolerance: float, exact: bool) -> F64:
     par[st.P_W_R] = float(robot.omega_ref)  # type: ignore[attr-defined]
     par[st.P_HALF_DT] = 0.5 * float(dt)
     par[st.P_EXACT] = 1.0 if exact else 0.0
+    n_cos, n_sinc = st.taylor_counts(float(robot.omega_max) * dt * (0.5 if exact else 1.0))  # type: ignore[attr-defined]
+    par[st.P_N_COS] = n_cos
+    par[st.P_N_SINC] = n_sinc
     return par
 
 
@@ -268,7 +272,6 @@ def run_fused(
         seg_sin,
         count,
         runs.par,
-        runs.coefs,
         out_f,
         out_i,
     )
@@ -405,7 +408,6 @@ def run_batched(
             runs.gains,
             *geometry,
             runs.par,
-            runs.coefs,
             out_f,
             out_i,
             done_buf,
@@ -435,7 +437,7 @@ def _dummy_runs() -> Runs:
     batch = PathBatch.from_polylines([Polyline(np.array([[0.0, 0.0], [1.0, 0.0]]))])
     z, zi = np.zeros(0), np.zeros(0, np.int64)
     return Runs(
-        batch, zi, z, z, z, z, z, zi, np.zeros((0, 1)), np.zeros(st.N_PAR), np.zeros((1, 2)), 0, 0.0
+        batch, zi, z, z, z, z, z, zi, np.zeros((0, 1)), np.zeros(st.N_PAR), 0, 0.0
     )
 
 
@@ -476,7 +478,6 @@ def warm_batched(module: object) -> None:
         seg_sin,
         count,
         runs.par,
-        runs.coefs,
         np.zeros((0, st.N_OUT_F)),
         np.zeros((0, st.N_OUT_I), np.int64),
         np.zeros(1, np.int64),

@@ -45,6 +45,8 @@ from wpsim.kernel.stages import (
     P_DT,
     P_EXACT,
     P_HALF_DT,
+    P_N_COS,
+    P_N_SINC,
     P_TOL2,
     P_V_MAX,
     P_V_MIN,
@@ -318,7 +320,6 @@ def after(
     seg_sin,
     count,
     par,
-    coefs,
     out_f,
     out_i,
     done,
@@ -352,6 +353,8 @@ def after(
     b_w = par[P_B_W]
     v_r = par[P_V_R]
     exact = par[P_EXACT] != 0.0
+    n_cos = int(par[P_N_COS])
+    n_sinc = int(par[P_N_SINC])
     tracing = tr_f.shape[1] > 0
     tr_n = ctl[CTL_TRACE_N]
     done_n = ctl[CTL_DONE_N]
@@ -399,7 +402,7 @@ def after(
             continue
         # 7. posture update (eq. 2)
         x, y, th, c, s = posture_update(
-            x, y, fs[lane, TH], fs[lane, C], fs[lane, S], v, w, dt, half_dt, exact, coefs
+            x, y, fs[lane, TH], fs[lane, C], fs[lane, S], v, w, dt, half_dt, exact, n_cos, n_sinc
         )
         step += 1
         if step % RENORM_EVERY == 0:

@@ -20,11 +20,14 @@ fused multiply-add: numba does not contract without ``fastmath``), so both give 
 (cos θ, sin θ), rotated each step by the angle turned, whose cosine and sine/angle come from a
 Taylor polynomial (:func:`taylor_table`): measured 3–4 ns per step cheaper than libm's
 ``sin`` and ``cos`` in the fused kernel (``bench/bench_sim.py``), and exact to 1e-17 for the
-angles one step can turn.
+angles one step can turn. Its length (3–8 terms) is a parameter; :func:`cos_sinc` unrolls
+Horner's scheme for each length with the coefficients as compile-time constants (measured
+1.1 ns per robot-step less than a loop over a coefficient table, same bits).
 
-Lane state. A batch keeps each robot ("lane") in a column of two arrays, ``fs`` (float64) and
-``ints`` (int64), whose rows are the fields named below (``fs[lane, X]``); a later stage
-(actuator state, odometry) adds rows, not arrays.
+Lane state. A batch keeps each robot ("lane") in a row of two arrays, ``fs`` (float64) and
+``ints`` (int64), whose columns are the fields named below (``fs[lane, X]``: lanes × fields;
+fields × lanes measured 2.6 ns per robot-step slower with eq. 8 at N = 16 384); a later stage
+(actuator state, odometry) adds fields, not arrays.
 """
 
 from __future__ import annotations
@@ -68,8 +71,10 @@ N_OUT_I = 3
     P_W_R,
     P_HALF_DT,
     P_EXACT,
-) = range(14)
-N_PAR = 14
+    P_N_COS,
+    P_N_SINC,
+) = range(16)
+N_PAR = 16
 
 # Trace buffer rows: floats (the raw heading; t, the wrapped heading and θ_e are derived from
 # these columns when the rows are handed to a sink, with numpy) and ints.
@@ -106,6 +111,13 @@ ST_TRACE_FULL = 2  # the trace buffer cannot take another step of every lane
 ST_DONE_FULL = 3  # the buffer of completed runs is full
 ST_TICKS = 4  # max_ticks steps done (streaming: hand completed runs over)
 ST_ERROR = 5  # a running robot's control law returned a non-finite command (lane CTL_ERR_LANE)
+
+
+def taylor_counts(a_max: float) -> tuple[int, int]:
+    """(terms of cos a, terms of sin(a)/a) of :func:`taylor_table` (its column lengths without
+    the zero padding); (0, 0) for libm."""
+    table = taylor_table(a_max)
+    return int(table.shape[0]), int(np.count_nonzero(table[:, 1]))
 
 
 def taylor_table(a_max: float) -> np.ndarray:
@@ -212,25 +224,44 @@ def accumulate(fs, lane, step, cross, v, w, v_r, saturated):
     fs[lane, W_PREV] = w
 
 
+#: Taylor coefficients of cos a and sin(a)/a in u = a² (the values :func:`taylor_table` lists).
+_COS = tuple((-1) ** j / math.factorial(2 * j) for j in range(8))
+_SINC = tuple((-1) ** j / math.factorial(2 * j + 1) for j in range(8))
+C0, C1, C2, C3, C4, C5, C6, C7 = _COS
+S0, S1, S2, S3, S4, S5, S6, S7 = _SINC
+
+
 @numba.njit(inline="always")
-def cos_sinc(a, coefs):
-    """cos a and sin(a)/a: the Taylor table of :func:`taylor_table` by Horner's scheme, or libm
-    where the table is empty."""
-    n = coefs.shape[0]
-    if n == 0:
-        return math.cos(a), (math.sin(a) / a if a != 0.0 else 1.0)
+def _horner(u, n, k0, k1, k2, k3, k4, k5, k6, k7):
+    """k0 + k1 u + … + k_{n−1} u^{n−1} (1 ≤ n ≤ 8) by Horner's scheme, unrolled for each n (the
+    coefficients are compile-time constants: no loads, no loop)."""
     if n == 1:
-        return coefs[0, 0], coefs[0, 1]
+        return k0
+    if n == 2:
+        return u * k1 + k0
+    if n == 3:
+        return (u * k2 + k1) * u + k0
+    if n == 4:
+        return ((u * k3 + k2) * u + k1) * u + k0
+    if n == 5:
+        return (((u * k4 + k3) * u + k2) * u + k1) * u + k0
+    if n == 6:
+        return ((((u * k5 + k4) * u + k3) * u + k2) * u + k1) * u + k0
+    if n == 7:
+        return (((((u * k6 + k5) * u + k4) * u + k3) * u + k2) * u + k1) * u + k0
+    return ((((((u * k7 + k6) * u + k5) * u + k4) * u + k3) * u + k2) * u + k1) * u + k0
+
+
+@numba.njit(inline="always")
+def cos_sinc(a, n_cos, n_sinc):
+    """cos a and sin(a)/a: the Taylor polynomials of :func:`taylor_table` with ``n_cos`` and
+    ``n_sinc`` terms (its table's column lengths without the zero padding, which adds nothing:
+    u·0 + c = c exactly), or libm when ``n_cos`` is 0."""
+    if n_cos == 0:
+        return math.cos(a), (math.sin(a) / a if a != 0.0 else 1.0)
     u = a * a
-    oc = u * coefs[n - 1, 0]
-    os_ = u * coefs[n - 1, 1]
-    oc = oc + coefs[n - 2, 0]
-    os_ = os_ + coefs[n - 2, 1]
-    for j in range(n - 3, -1, -1):
-        oc = oc * u
-        os_ = os_ * u
-        oc = oc + coefs[j, 0]
-        os_ = os_ + coefs[j, 1]
+    oc = _horner(u, n_cos, C0, C1, C2, C3, C4, C5, C6, C7)
+    os_ = _horner(u, n_sinc, S0, S1, S2, S3, S4, S5, S6, S7)
     return oc, os_
 
 
@@ -241,13 +272,13 @@ def rotate(c, s, ca, sa):
 
 
 @numba.njit(inline="always")
-def posture_update(x, y, th, c, s, v, w, dt, half_dt, exact, coefs):
+def posture_update(x, y, th, c, s, v, w, dt, half_dt, exact, n_cos, n_sinc):
     """Eq. 2 over dt for the held command (v, ω): forward Euler (x += v dt cos θ, …), or the
     exact arc (the chord v dt sinc(ω dt / 2) along the mid-step heading). (c, s) is rotated,
     not recomputed. Returns (x, y, θ, cos θ, sin θ)."""
     if exact:
         a = w * half_dt  # half the turn
-        ca, sc = cos_sinc(a, coefs)
+        ca, sc = cos_sinc(a, n_cos, n_sinc)
         u = v * dt
         u = u * sc  # chord length
         sa = sc * a
@@ -262,7 +293,7 @@ def posture_update(x, y, th, c, s, v, w, dt, half_dt, exact, coefs):
         y = y + s * u
         a = w * dt
         th = th + a
-        ca, sc = cos_sinc(a, coefs)
+        ca, sc = cos_sinc(a, n_cos, n_sinc)
         c, s = rotate(c, s, ca, sc * a)
     return x, y, th, c, s
 

@@ -45,8 +45,9 @@ from wpsim.kernel.stages import (
     P_B_V,
     P_B_W,
     P_DT,
-    P_EXACT,
     P_HALF_DT,
+    P_N_COS,
+    P_N_SINC,
     P_TOL2,
     P_V_MAX,
     P_V_MIN,
@@ -112,6 +113,9 @@ def _call_law(err, ref, gains, memory):
     return _law(err, ref, gains, memory)
 
 
+# compile-time flags of this kernel (numba freezes module globals into the compiled code)
+EXACT = False
+
 # --- end LAW ---
 
 
@@ -137,7 +141,6 @@ def run(
     seg_sin,
     count,
     par,
-    coefs,
     out_f,
     out_i,
     done,
@@ -201,7 +204,6 @@ def run(
                 seg_cos,
                 seg_sin,
                 par,
-                coefs,
                 out_f,
                 out_i,
                 done,
@@ -222,7 +224,6 @@ def run(
                 seg_cos,
                 seg_sin,
                 par,
-                coefs,
                 out_f,
                 out_i,
                 done,
@@ -270,7 +271,6 @@ def _tick_plain(
     seg_cos,
     seg_sin,
     par,
-    coefs,
     out_f,
     out_i,
     done,
@@ -291,7 +291,6 @@ def _tick_plain(
         seg_cos,
         seg_sin,
         par,
-        coefs,
         out_f,
         out_i,
         done,
@@ -315,7 +314,6 @@ def _tick_traced(
     seg_cos,
     seg_sin,
     par,
-    coefs,
     out_f,
     out_i,
     done,
@@ -336,7 +334,6 @@ def _tick_traced(
         seg_cos,
         seg_sin,
         par,
-        coefs,
         out_f,
         out_i,
         done,
@@ -360,7 +357,6 @@ def _tick(
     seg_cos,
     seg_sin,
     par,
-    coefs,
     out_f,
     out_i,
     done,
@@ -390,7 +386,8 @@ def _tick(
     b_w = par[P_B_W]
     v_r = par[P_V_R]
     w_r = par[P_W_R]
-    exact = par[P_EXACT] != 0.0
+    n_cos = int(par[P_N_COS])
+    n_sinc = int(par[P_N_SINC])
     tr_n = ctl[CTL_TRACE_N]
     done_n = ctl[CTL_DONE_N]
     n_dead = 0
@@ -433,14 +430,6 @@ def _tick(
         fs[lane, U_CROSS] = err.cross_track
         fs[lane, U_XE] = err.x_e
         fs[lane, U_YE] = err.y_e
-    for lane in range(m):
-        if dead[lane]:
-            continue
-        if not (math.isfinite(fs[lane, U_V]) and math.isfinite(fs[lane, U_W])):
-            errv[0] = fs[lane, U_V]
-            errv[1] = fs[lane, U_W]
-            ctl[CTL_ERR_LANE] = lane
-            return -1
     # phase B: limits, wheels (eq. 7, clip, eq. 5), metric sums, the end of a run
     for lane in range(m):
         if dead[lane]:
@@ -449,6 +438,11 @@ def _tick(
         step = ints[lane, STEP]
         v_cmd = fs[lane, U_V]
         w_cmd = fs[lane, U_W]
+        if not (math.isfinite(v_cmd) and math.isfinite(w_cmd)):
+            errv[0] = v_cmd
+            errv[1] = w_cmd
+            ctl[CTL_ERR_LANE] = lane
+            return -1
         v_c, w_c = soft_limits(v_cmd, w_cmd, v_min, v_max, w_max)
         v, w, wr, wl, clipped = wheels(v_c, w_c, a_v, a_w, b_v, b_w, wheel_max)
         cross = fs[lane, U_CROSS]
@@ -497,8 +491,9 @@ def _tick(
             fs[lane, U_W],
             dt,
             half_dt,
-            exact,
-            coefs,
+            EXACT,
+            n_cos,
+            n_sinc,
         )
         step += 1
         if step & (RENORM_EVERY - 1) == 0:
