@@ -28,8 +28,9 @@ What each part does, in the order of the paper's Fig. 4 (the kernel's stages,
   dead reckoning from the tick counts at each control update, eq. 2 integrated with the
   simulation's integrator over the wheel travels since the last update. With ``fix_rate`` > 0
   absolute pose fixes (an external tracking system: the true pose plus normal noise of σ
-  ``fix_sigma_xy`` mm on x and y and ``fix_sigma_heading`` rad on θ) arrive every 1/fix_rate s
-  (a whole number of control periods) and are fused by an **extended Kalman filter**. Why an EKF
+  ``fix_sigma_xy`` mm on x and y and ``fix_sigma_heading`` rad on θ) arrive every 1/fix_rate s,
+  asynchronously: each is fused at the first control update at or after its arrival (the pose
+  at that update: no fix latency beyond the wait), by an **extended Kalman filter**. Why an EKF
   rather than a complementary filter: the fix noise and the odometry noise are both modelled
   here, so the filter's gains follow from them (and from the time since the last fix) instead
   of a blending constant that wpsim would have to choose; its covariance is propagated with the
@@ -164,13 +165,13 @@ class Timing:
     Attributes:
         control_every: steps per control period P (≥ 1).
         latency_periods: command latency L in control periods (≥ 0).
-        fix_every: steps between pose fixes (a multiple of P), 0 for none.
+        fixes_per_step: pose fixes per step (fix_rate · dt), 0 for none.
         control_period: P·dt, s.
     """
 
     control_every: int
     latency_periods: int
-    fix_every: int
+    fixes_per_step: float
     control_period: float
 
 
@@ -187,7 +188,7 @@ class Realism:
         wheel_scale_sigma: relative, ≥ 0 (< 0.5).
         slip_sigma: √mm, ≥ 0.
         fix_rate: Hz, ≥ 0 (0: no fixes; needs ``estimator = "odometry"``).
-        fix_sigma_xy: mm, ≥ 0. fix_sigma_heading: rad, ≥ 0.
+        fix_sigma_xy: mm, ≥ 0. fix_sigma_heading: rad, ≥ 0 (both > 0 with fixes).
         control_period: s, > 0, or None for every step (checked against dt by :meth:`timing`).
         latency: s, ≥ 0, a whole number of control periods.
         noise_seed: int ≥ 0, the seed of every run's noise (with the run's own id).
@@ -252,6 +253,11 @@ class Realism:
             raise ValueError(f"noise_seed must be below 2**63, got {seed}")
         if self.fix_rate > 0 and self.estimator != "odometry":
             raise ValueError("fix_rate > 0 needs estimator = 'odometry' (fixes are fused with it)")
+        if self.fix_rate > 0 and not (self.fix_sigma_xy > 0 and self.fix_sigma_heading > 0):
+            raise ValueError(
+                "fix_rate > 0 needs fix_sigma_xy > 0 mm and fix_sigma_heading > 0 rad (the EKF "
+                "weighs a fix by its noise; a perfect fix would be a division by zero)"
+            )
         if self.estimator == "true" and (
             self.encoder_ticks or self.wheel_scale_sigma or self.slip_sigma
         ):
@@ -291,8 +297,8 @@ class Realism:
         """The periods in steps of ``dt`` (s).
 
         Raises:
-            ValueError: the control period is not a whole multiple of dt, the latency not a whole
-                number of control periods, or the fix period not a whole number of them.
+            ValueError: the control period is not a whole multiple of dt, or the latency not a
+                whole number of control periods.
         """
         if self.control_period is None:
             every = 1
@@ -315,15 +321,7 @@ class Realism:
                     f"({period:g} s)"
                 )
             lat = n
-        fix = 0
-        if self.fix_rate > 0:
-            n = _whole_ratio(1.0 / self.fix_rate, period)
-            if n is None:
-                raise ValueError(
-                    f"the fix period 1/fix_rate = {1.0 / self.fix_rate:g} s is not a whole number "
-                    f"of control periods ({period:g} s)"
-                )
-            fix = n * every
+        fix = float(self.fix_rate) * dt
         return Timing(every, lat, fix, period)
 
     def to_dict(self) -> dict[str, object]:

@@ -73,6 +73,7 @@ from wpsim.kernel.phases import (
 )
 from wpsim.metrics import RunMetrics
 from wpsim.paths import PathBatch, Polyline
+from wpsim.realism import IDEAL, Realism, model, run_keys
 from wpsim.robot import PAPER, Robot
 
 Integrator = Literal["euler", "exact"]
@@ -94,6 +95,19 @@ TRACE_FIELDS: dict[str, str] = {
     "y_e": "mm, eq. 3",
     "theta_e": "rad, eq. 3/4",
     "cross_track": "mm, eq. 9",
+}
+
+#: The trace fields a robot model other than ideal adds (:mod:`wpsim.realism`). With such a
+#: model, ``wheel_right``/``wheel_left`` are the *commanded* wheel speeds (after eq. 7's clip, at
+#: the last control update), ``v``/``omega`` the body speeds of the *delivered* ones (eq. 5),
+#: ``v_cmd``/``omega_cmd`` the law's output held between updates, ``x_e``/``y_e``/``theta_e``
+#: what the law saw (on the estimate), ``x``/``y``/``heading``/``cross_track`` the true pose.
+REALISM_TRACE_FIELDS: dict[str, str] = {
+    "wheel_right_delivered": "rad/s, right wheel speed the motor delivered (after lag and limits)",
+    "wheel_left_delivered": "rad/s, left wheel speed the motor delivered (after lag and limits)",
+    "est_x": "mm, the estimated pose the controller sees (odometry, EKF)",
+    "est_y": "mm, the estimated pose the controller sees",
+    "est_heading": "rad, wrapped to [-pi, pi), the estimated heading",
 }
 
 
@@ -235,6 +249,7 @@ class SimResult:
         compile_seconds: time this call spent compiling the kernel or loading it from the
             on-disk cache, s (0 when this process had it already).
         compiled_from_cache: the kernel was loaded from the on-disk cache, not compiled.
+        robot_model: the robot model simulated (:class:`wpsim.realism.Realism`).
     """
 
     run: RunMetrics
@@ -250,6 +265,7 @@ class SimResult:
     lanes: int = 1
     compile_seconds: float = 0.0
     compiled_from_cache: bool = False
+    robot_model: Realism = IDEAL
 
     @property
     def metrics(self) -> pl.DataFrame:
@@ -302,6 +318,8 @@ def simulate(
     lanes: int | None = None,
     on_complete: CompletionCallback | None = None,
     report_every: int | None = None,
+    robot_model: Realism | str | None = None,
+    noise_ids: Sequence[int] | None = None,
 ) -> SimResult:
     """Simulate N runs until each has arrived or timed out.
 
@@ -331,6 +349,12 @@ def simulate(
             once; a streamed trace's rows of those runs are handed over before). From one thread
             at a time.
         report_every: steps between hand-overs at the latest (default 4096 steps).
+        robot_model: the robot model (:mod:`wpsim.realism`): a :class:`~wpsim.realism.Realism`
+            or a preset's name ("ideal", "realistic"); None for ideal (the paper's model, bit
+            for bit what wpsim always simulated). Any other model needs a compiled ``law``.
+        noise_ids: (N,) each run's own id, whose noise (with the model's ``noise_seed``) it
+            draws; by default 0 … N−1. A run's result depends only on its id and inputs: a
+            batch of N runs with ids I equals N runs of one with ids I[j], bit for bit.
 
     Returns:
         A :class:`SimResult`. Memory is O(N) without a trace.
@@ -401,7 +425,43 @@ def simulate(
             )
     dt = float(settings.dt)
     exact = settings.integrator == "exact"
-    w_max = float(robot.omega_max)
+    realism = _realism(robot_model)
+    real = not realism.is_ideal
+    par = engine.parameters(robot, dt, settings.tolerance, exact)
+    flags: tuple[tuple[str, object], ...] = (("EXACT", exact),)
+    extra: dict[str, object] = {}
+    if real:
+        from wpsim.controllers import compiled_law as _compiled
+
+        if _compiled(controller) is None:
+            raise ValueError(
+                f"robot model {realism.label!r} needs a controller with a compiled law; "
+                f"{controller.name!r} has only a batched command (use robot_model='ideal')"
+            )
+        rpar, extra_f = engine.real_parameters(realism, robot, dt)  # checks the periods
+        if noise_ids is None:
+            ids = np.arange(n, dtype=np.int64)
+        else:
+            ids = np.asarray(noise_ids, dtype=np.int64)
+            if ids.shape != (n,):
+                raise ValueError(f"noise_ids must be (N,) = ({n},) run ids, got {ids.shape}")
+        # the delivered wheels may turn the body faster than omega_max (each lags on its own)
+        turn = max(float(robot.omega_max), 2.0 * par[st.P_B_W] * float(robot.wheel_speed_max))
+        n_cos, n_sinc = st.taylor_counts(turn * dt * (0.5 if exact else 1.0))
+        par[st.P_N_COS], par[st.P_N_SINC] = n_cos, n_sinc
+        flags = (
+            ("EXACT", exact),
+            ("REAL", True),
+            ("ODO", realism.estimator == "odometry"),
+            ("FIXES", realism.fix_rate > 0),
+            ("NOISE", realism.has_noise),
+        )
+        extra = {
+            "keys": run_keys(realism.noise_seed, ids),
+            "rpar": rpar,
+            "extra_f": extra_f,
+            "trace_f": st.N_TRACE_F_REAL,
+        }
     nominal = batch.length[rows] / max(float(robot.v_ref), 1e-9) / dt
     runs = engine.Runs(
         batch=batch,
@@ -413,9 +473,10 @@ def simulate(
         s0=np.sin(th0),
         nlim=np.ascontiguousarray(n_limit, dtype=np.int64),
         gains=g,
-        par=engine.parameters(robot, dt, settings.tolerance, exact),
+        par=par,
         memory_size=int(controller.memory_size),
         work=float(np.minimum(n_limit + 1.0, 1.5 * nominal + 1.0).sum()),
+        **extra,  # type: ignore[arg-type]
     )
     rows_cb, done_cb = _callbacks(sink, on_complete, dt)
     legacy = sink is not None and not hasattr(sink, "record_rows")
@@ -430,7 +491,7 @@ def simulate(
             law,
             tuple(getattr(controller, "law_options", ())),
             engine.warm_fused,
-            (("EXACT", exact),),
+            flags,
         )
         if legacy or (user_sink and lanes is None and threads is None):
             n_threads, n_lanes = 1, n
@@ -480,7 +541,21 @@ def simulate(
         lanes=outcome.lanes,
         compile_seconds=kernel.compile_seconds,
         compiled_from_cache=kernel.cached,
+        robot_model=realism,
     )
+
+
+def _realism(robot_model: Realism | str | None) -> Realism:
+    """The :class:`Realism` of ``simulate``'s ``robot_model`` argument."""
+    if robot_model is None:
+        return IDEAL
+    if isinstance(robot_model, str):
+        return model(robot_model)
+    if not isinstance(robot_model, Realism):
+        raise TypeError(
+            f"robot_model must be a Realism or a preset's name, got {type(robot_model).__name__}"
+        )
+    return robot_model
 
 
 def _work_queue(n: int, work: float) -> engine.Runs:
@@ -517,6 +592,12 @@ def _callbacks(
                 "cross_track": raw["cross_track"],
                 "waypoint": raw["waypoint"],
             }
+            if "est_x" in raw:  # a robot model other than ideal
+                fields["wheel_right_delivered"] = raw["wheel_right_delivered"]
+                fields["wheel_left_delivered"] = raw["wheel_left_delivered"]
+                fields["est_x"] = raw["est_x"]
+                fields["est_y"] = raw["est_y"]
+                fields["est_heading"] = (raw["est_heading_raw"] + np.pi) % (2 * np.pi) - np.pi
             if deliver is not None:
                 deliver(run, step, fields)
                 return

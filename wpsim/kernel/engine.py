@@ -22,7 +22,7 @@ import math
 import os
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -66,6 +66,12 @@ class Runs:
         par: (N_PAR,) parameters (:func:`parameters`).
         memory_size: float64 values of controller memory per run.
         work: estimated robot-steps of all runs (for the choice of threads).
+        keys: (R,) uint64 per-run noise keys (:func:`wpsim.realism.run_keys`), or (0,) for the
+            ideal model.
+        rpar: (N_RPAR,) realism parameters (:func:`real_parameters`); zeros for the ideal model.
+        extra_f: float columns of a lane beyond N_FLOAT (the realism fields and the latency
+            FIFO; 0 for the ideal model).
+        trace_f: float rows of a trace buffer (N_TRACE_F, or N_TRACE_F_REAL).
     """
 
     batch: PathBatch
@@ -80,6 +86,10 @@ class Runs:
     par: F64
     memory_size: int
     work: float
+    keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
+    rpar: F64 = field(default_factory=lambda: np.zeros(st.N_RPAR))
+    extra_f: int = 0
+    trace_f: int = st.N_TRACE_F
 
     @property
     def n(self) -> int:
@@ -119,6 +129,43 @@ def parameters(robot: object, dt: float, tolerance: float, exact: bool) -> F64:
     par[st.P_N_COS] = n_cos
     par[st.P_N_SINC] = n_sinc
     return par
+
+
+def real_parameters(realism: object, robot: object, dt: float) -> tuple[F64, int]:
+    """The kernels' ``rpar`` array (:data:`wpsim.kernel.stages.R_EVERY` …) of a
+    :class:`wpsim.realism.Realism` for a robot and dt (s), and the lane's extra float columns
+    (the realism fields and 2 per control period of latency).
+
+    Raises:
+        ValueError: the model's periods are not whole multiples of dt (:meth:`Realism.timing`).
+    """
+    timing = realism.timing(dt)  # type: ignore[attr-defined]
+    r = realism
+    d_w, w_t = float(robot.wheel_diameter), float(robot.wheel_track)  # type: ignore[attr-defined]
+    radius = d_w / 2.0
+    ticks = int(r.encoder_ticks)  # type: ignore[attr-defined]
+    rpar = np.zeros(st.N_RPAR)
+    rpar[st.R_EVERY] = timing.control_every
+    rpar[st.R_LAT] = timing.latency_periods
+    rpar[st.R_FIX_PER_STEP] = timing.fixes_per_step
+    rpar[st.R_DEADBAND] = float(r.deadband)  # type: ignore[attr-defined]
+    tau = float(r.motor_tau)  # type: ignore[attr-defined]
+    rpar[st.R_LAG] = math.exp(-dt / tau) if tau > 0 else 0.0
+    rpar[st.R_DW_MAX] = float(r.wheel_accel_max) * dt  # type: ignore[attr-defined]
+    rpar[st.R_TICKS_PER_RAD] = ticks / (2.0 * math.pi) if ticks else 0.0
+    rpar[st.R_TICK_RAD] = 2.0 * math.pi / ticks if ticks else 0.0
+    slip = float(r.slip_sigma)  # type: ignore[attr-defined]
+    rpar[st.R_SLIP] = slip * math.sqrt(6.0)
+    rpar[st.R_SCALE_SIGMA] = float(r.wheel_scale_sigma)  # type: ignore[attr-defined]
+    rpar[st.R_RADIUS] = radius
+    rpar[st.R_TRACK] = w_t
+    rpar[st.R_FIX_XY] = float(r.fix_sigma_xy)  # type: ignore[attr-defined]
+    rpar[st.R_FIX_TH] = float(r.fix_sigma_heading)  # type: ignore[attr-defined]
+    rpar[st.R_Q_SLIP] = slip * slip
+    rpar[st.R_Q_SCALE] = float(r.wheel_scale_sigma) ** 2  # type: ignore[attr-defined]
+    mm_per_tick = 2.0 * math.pi * radius / ticks if ticks else 0.0
+    rpar[st.R_Q_TICK] = mm_per_tick * mm_per_tick / 6.0
+    return rpar, st.N_REAL_F + 2 * timing.latency_periods
 
 
 def auto_threads(runs: Runs, threads: int | None) -> int:
@@ -193,6 +240,12 @@ class _Output:
                 "cross_track": tr_f[st.T_CROSS, :n],
                 "waypoint": tr_i[st.T_WAYPOINT, :n],
             }
+            if tr_f.shape[0] > st.N_TRACE_F:  # a realistic robot (issue 13)
+                fields["wheel_right_delivered"] = tr_f[st.T_WRD, :n]
+                fields["wheel_left_delivered"] = tr_f[st.T_WLD, :n]
+                fields["est_x"] = tr_f[st.T_XH, :n]
+                fields["est_y"] = tr_f[st.T_YH, :n]
+                fields["est_heading_raw"] = tr_f[st.T_THH, :n]
             with self.lock:
                 self.rows(tr_i[st.T_RUN, :n], tr_i[st.T_STEP, :n], fields)
         ctl[st.CTL_TRACE_N] = 0
@@ -222,7 +275,7 @@ def _lane_state(L: int, runs: Runs) -> tuple[np.ndarray, ...]:
     from wpsim.kernel.phases import N_TF, N_TI
 
     return (
-        np.zeros((L, st.N_FLOAT)),
+        np.zeros((L, st.N_FLOAT + runs.extra_f)),
         np.zeros((L, st.N_INT), np.int64),
         np.zeros((L, runs.memory_size)),
         np.zeros((L, runs.gains.shape[1])),
@@ -272,6 +325,8 @@ def run_fused(
         seg_sin,
         count,
         runs.par,
+        _c(runs.keys, np.uint64),
+        runs.rpar,
         out_f,
         out_i,
     )
@@ -289,7 +344,7 @@ def run_fused(
         ctl[st.CTL_Q_NEXT], ctl[st.CTL_Q_END], ctl[st.CTL_MORE] = lo, hi, more
         done_buf = np.zeros(max(L, DONE_ROWS), np.int64)
         cap = _trace_capacity(L, tracing)
-        tr_f = np.zeros((st.N_TRACE_F, cap))
+        tr_f = np.zeros((runs.trace_f, cap))
         tr_i = np.zeros((st.N_TRACE_I, cap), np.int64)
         errv = np.zeros(2)
         while not shared.stop.is_set():

@@ -35,7 +35,6 @@ from wpsim.kernel.stages import (
     CTL_Q_NEXT,
     CTL_TRACE_N,
     LAST,
-    N_FLOAT,
     N_INT,
     NLIM,
     P_A_V,
@@ -228,7 +227,7 @@ def compact(fs, ints, mem, glane, dead, ctl, n_dead):
         if dead[lane]:
             continue
         if keep != lane:
-            for j in range(N_FLOAT):
+            for j in range(fs.shape[1]):  # N_FLOAT, or more with the realism fields
                 fs[keep, j] = fs[lane, j]
             for j in range(N_INT):
                 ints[keep, j] = ints[lane, j]

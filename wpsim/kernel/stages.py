@@ -26,8 +26,9 @@ Horner's scheme for each length with the coefficients as compile-time constants 
 
 Lane state. A batch keeps each robot ("lane") in a row of two arrays, ``fs`` (float64) and
 ``ints`` (int64), whose columns are the fields named below (``fs[lane, X]``: lanes × fields;
-fields × lanes measured 2.6 ns per robot-step slower with eq. 8 at N = 16 384); a later stage
-(actuator state, odometry) adds fields, not arrays.
+fields × lanes measured 2.6 ns per robot-step slower with eq. 8 at N = 16 384); the realism
+stages (actuators, encoders, odometry, EKF, timing; issue 13, at the end of this module) add
+fields, not arrays, and only to the lanes of the fused kernel's REAL variant.
 """
 
 from __future__ import annotations
@@ -346,3 +347,234 @@ def finish(fs, ints, lane, out_f, out_i, arrived):
     out_i[r, O_STEPS] = ints[lane, STEP]
     out_i[r, O_ARRIVED] = 1 if arrived else 0
     out_i[r, O_WAYPOINT] = ints[lane, K]
+
+
+# --------------------------------------------------------------------------- realism (issue 13)
+#
+# Compiled in only by the fused kernel's REAL variant (:mod:`wpsim.realism`): its lanes have
+# N_REAL_F more float columns after N_FLOAT, then the latency FIFO (2 per control period of
+# latency: right, left). The ideal kernel never touches them.
+(
+    XH,  # estimated pose: x, mm
+    YH,  # y, mm
+    THH,  # heading, rad (not wrapped)
+    CH,  # cos of it
+    SH,  # sin of it
+    ENC_R,  # encoder readings before quantisation: right wheel angle as measured, rad
+    ENC_L,
+    LAST_R,  # the (quantised) reading at the previous control update, rad
+    LAST_L,
+    SC_R,  # 1 + the run's systematic scale error of each wheel's encoder
+    SC_L,
+    U_R,  # the motor targets (the command that reached the motors), rad/s
+    U_L,
+    WD_R,  # the delivered wheel speeds (the motors' state), rad/s
+    WD_L,
+    WC_R,  # the commanded wheel speeds after eq. 7's clip (the last control update), rad/s
+    WC_L,
+    V_LAW,  # the law's output at the last control update, mm/s and rad/s
+    W_LAW,
+    SAT_H,  # 1.0 when that command was limited (held with it)
+    P00,  # EKF covariance of (x, y, θ), upper triangle, mm², mm·rad, rad²
+    P01,
+    P02,
+    P11,
+    P12,
+    P22,
+    FIX_N,  # fixes arrived up to the last control update
+) = range(N_FLOAT, N_FLOAT + 27)
+N_REAL_F = 27
+#: First FIFO column: slot j holds (right, left) at FIFO + 2j, FIFO + 2j + 1.
+FIFO = N_FLOAT + N_REAL_F
+
+# The realism parameters ``rpar`` (float64), from :func:`wpsim.kernel.engine.real_parameters`.
+(
+    R_EVERY,  # steps per control period P
+    R_LAT,  # latency in control periods
+    R_FIX_PER_STEP,  # fixes per step, fix_rate · dt (0: none)
+    R_DEADBAND,  # rad/s
+    R_LAG,  # e^{−dt/τ} (0 for τ = 0)
+    R_DW_MAX,  # wheel_accel_max · dt, rad/s per step (inf: none)
+    R_TICKS_PER_RAD,  # ticks per radian (0: no quantisation)
+    R_TICK_RAD,  # radians per tick
+    R_SLIP,  # slip σ · √6 (the triangular draw has variance 1/6), √mm
+    R_SCALE_SIGMA,  # relative
+    R_RADIUS,  # wheel radius d_w / 2, mm
+    R_TRACK,  # wheel track w_T, mm
+    R_FIX_XY,  # σ of a fix on x and y, mm
+    R_FIX_TH,  # σ of a fix on θ, rad
+    R_Q_SLIP,  # EKF: slip σ², mm
+    R_Q_SCALE,  # EKF: scale σ²
+    R_Q_TICK,  # EKF: (mm per tick)² / 6, mm²
+) = range(17)
+N_RPAR = 17
+
+# Extra trace rows of the REAL variant (after N_TRACE_F).
+T_WRD, T_WLD, T_XH, T_YH, T_THH = range(N_TRACE_F, N_TRACE_F + 5)
+N_TRACE_F_REAL = N_TRACE_F + 5
+
+_U = np.uint64
+_GAMMA = _U(0x9E3779B97F4A7C15)
+_M1 = _U(0xBF58476D1CE4E5B9)
+_M2 = _U(0x94D049BB133111EB)
+_TWO_M32 = 2.0**-32
+_TWO_M53 = 2.0**-53
+#: Noise streams of one step (the counter is 8 · step + stream).
+STREAM_SLIP_R, STREAM_SLIP_L, STREAM_FIX_A, STREAM_FIX_B, STREAM_SCALE, STREAM_FIX_C = 0, 1, 2, 3, 4, 6
+
+
+@numba.njit(inline="always")
+def mix64(z):
+    """SplitMix64's output function (uint64 → uint64; :func:`wpsim.realism._mix`)."""
+    z = (z ^ (z >> _U(30))) * _M1
+    z = (z ^ (z >> _U(27))) * _M2
+    return z ^ (z >> _U(31))
+
+
+@numba.njit(inline="always")
+def draw(key, step, stream):
+    """A run's 64 random bits for (step, stream): mix64(key + (8 step + stream + 1) γ), a
+    counter-based generator (nothing but the run's key and the counter goes in)."""
+    return mix64(key + _U(8 * step + stream + 1) * _GAMMA)
+
+
+@numba.njit(inline="always")
+def triangular(z):
+    """u1 + u2 − 1 of the two 32-bit halves of z (uniform on [0, 1)): mean 0, variance 1/6."""
+    u1 = float(z >> _U(32)) * _TWO_M32
+    u2 = float(z & _U(0xFFFFFFFF)) * _TWO_M32
+    return u1 + u2 - 1.0
+
+
+@numba.njit(inline="always")
+def normal_pair(z1, z2):
+    """Two standard normal values by Box–Muller from two 64-bit draws."""
+    u1 = (float(z1 >> _U(11)) + 1.0) * _TWO_M53  # (0, 1]
+    u2 = float(z2 >> _U(11)) * _TWO_M53
+    r = math.sqrt(-2.0 * math.log(u1))
+    a = 2.0 * math.pi * u2
+    return r * math.cos(a), r * math.sin(a)
+
+
+@numba.njit(inline="always")
+def actuator(u, w, deadband, lag, dw_max):
+    """One wheel's motor over one step (rad/s): a deadband (|u| < deadband gives 0), the exact
+    first-order lag for a target u held over dt (ω + (ω_prev − u) e^{−dt/τ}; lag = e^{−dt/τ}, 0
+    for no lag gives u exactly), then the acceleration limit |Δω| ≤ dw_max = a_max dt."""
+    if abs(u) < deadband:
+        u = 0.0
+    target = u + (w - u) * lag
+    d = target - w
+    if d > dw_max:
+        return w + dw_max
+    if d < -dw_max:
+        return w - dw_max
+    return target
+
+
+@numba.njit(inline="always")
+def wrap(a):
+    """a wrapped to [−π, π)."""
+    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+
+
+@numba.njit(inline="always")
+def ekf_predict(fs, lane, th, s_r, s_l, rpar):
+    """Propagate the EKF covariance over one odometry increment (wheel travels s_r, s_l, mm)
+    from heading θ: P ← F P Fᵀ + G Q Gᵀ, F = ∂(eq. 2)/∂(x, y, θ), G = ∂(eq. 2)/∂(s_r, s_l),
+    Q = diag(q(s_r), q(s_l)), q(s) = σ_slip² |s| + σ_scale² s² + (mm per tick)²/6."""
+    w_t = rpar[R_TRACK]
+    ds = 0.5 * (s_r + s_l)
+    tm = th + 0.5 * (s_r - s_l) / w_t
+    cm = math.cos(tm)
+    sm = math.sin(tm)
+    a = -ds * sm
+    b = ds * cm
+    q_r = rpar[R_Q_SLIP] * abs(s_r) + rpar[R_Q_SCALE] * s_r * s_r + rpar[R_Q_TICK]
+    q_l = rpar[R_Q_SLIP] * abs(s_l) + rpar[R_Q_SCALE] * s_l * s_l + rpar[R_Q_TICK]
+    qs = q_r + q_l
+    qd = q_r - q_l
+    p00 = fs[lane, P00]
+    p01 = fs[lane, P01]
+    p02 = fs[lane, P02]
+    p11 = fs[lane, P11]
+    p12 = fs[lane, P12]
+    p22 = fs[lane, P22]
+    fs[lane, P00] = p00 + 2.0 * a * p02 + a * a * p22 + 0.25 * cm * cm * qs
+    fs[lane, P01] = p01 + a * p12 + b * (p02 + a * p22) + 0.25 * cm * sm * qs
+    fs[lane, P02] = p02 + a * p22 + 0.5 * cm * qd / w_t
+    fs[lane, P11] = p11 + 2.0 * b * p12 + b * b * p22 + 0.25 * sm * sm * qs
+    fs[lane, P12] = p12 + b * p22 + 0.5 * sm * qd / w_t
+    fs[lane, P22] = p22 + qs / (w_t * w_t)
+
+
+@numba.njit(inline="always")
+def ekf_update(fs, lane, zx, zy, zth, rxy, rth):
+    """Fuse an absolute pose fix z = (x, y, θ) (H = I, R = diag(rxy, rxy, rth), variances) into
+    the estimate: K = P (P + R)⁻¹, x̂ += K ν (ν's heading wrapped), P ← P − K P."""
+    p00 = fs[lane, P00]
+    p01 = fs[lane, P01]
+    p02 = fs[lane, P02]
+    p11 = fs[lane, P11]
+    p12 = fs[lane, P12]
+    p22 = fs[lane, P22]
+    s00 = p00 + rxy
+    s11 = p11 + rxy
+    s22 = p22 + rth
+    # S⁻¹ of the symmetric S by its adjugate
+    c00 = s11 * s22 - p12 * p12
+    c01 = p02 * p12 - p01 * s22
+    c02 = p01 * p12 - p02 * s11
+    c11 = s00 * s22 - p02 * p02
+    c12 = p01 * p02 - s00 * p12
+    c22 = s00 * s11 - p01 * p01
+    inv = 1.0 / (s00 * c00 + p01 * c01 + p02 * c02)
+    i00, i01, i02 = c00 * inv, c01 * inv, c02 * inv
+    i11, i12, i22 = c11 * inv, c12 * inv, c22 * inv
+    # K = P S⁻¹ (P and S⁻¹ symmetric)
+    k00 = p00 * i00 + p01 * i01 + p02 * i02
+    k01 = p00 * i01 + p01 * i11 + p02 * i12
+    k02 = p00 * i02 + p01 * i12 + p02 * i22
+    k10 = p01 * i00 + p11 * i01 + p12 * i02
+    k11 = p01 * i01 + p11 * i11 + p12 * i12
+    k12 = p01 * i02 + p11 * i12 + p12 * i22
+    k20 = p02 * i00 + p12 * i01 + p22 * i02
+    k21 = p02 * i01 + p12 * i11 + p22 * i12
+    k22 = p02 * i02 + p12 * i12 + p22 * i22
+    nx = zx - fs[lane, XH]
+    ny = zy - fs[lane, YH]
+    nt = wrap(zth - fs[lane, THH])
+    fs[lane, XH] += k00 * nx + k01 * ny + k02 * nt
+    fs[lane, YH] += k10 * nx + k11 * ny + k12 * nt
+    th = fs[lane, THH] + k20 * nx + k21 * ny + k22 * nt
+    fs[lane, THH] = th
+    fs[lane, CH] = math.cos(th)
+    fs[lane, SH] = math.sin(th)
+    fs[lane, P00] = p00 - (k00 * p00 + k01 * p01 + k02 * p02)
+    fs[lane, P01] = p01 - (k00 * p01 + k01 * p11 + k02 * p12)
+    fs[lane, P02] = p02 - (k00 * p02 + k01 * p12 + k02 * p22)
+    fs[lane, P11] = p11 - (k10 * p01 + k11 * p11 + k12 * p12)
+    fs[lane, P12] = p12 - (k10 * p02 + k11 * p12 + k12 * p22)
+    fs[lane, P22] = p22 - (k20 * p02 + k21 * p12 + k22 * p22)
+
+
+@numba.njit(inline="always")
+def init_real(fs, lane, key, rpar, noise):
+    """A new run's realism state: the estimate at the true start pose (the robot knows where it
+    starts), encoders at 0, the motors at rest, no command in the FIFO, covariance 0, and the
+    run's wheel scale errors (normal, σ = R_SCALE_SIGMA) drawn from its key."""
+    fs[lane, XH] = fs[lane, X]
+    fs[lane, YH] = fs[lane, Y]
+    fs[lane, THH] = fs[lane, TH]
+    fs[lane, CH] = fs[lane, C]
+    fs[lane, SH] = fs[lane, S]
+    for j in range(ENC_R, SC_R):
+        fs[lane, j] = 0.0
+    for j in range(U_R, fs.shape[1]):
+        fs[lane, j] = 0.0
+    fs[lane, SC_R] = 1.0
+    fs[lane, SC_L] = 1.0
+    if noise and rpar[R_SCALE_SIGMA] > 0.0:
+        e_r, e_l = normal_pair(draw(key, 0, STREAM_SCALE), draw(key, 0, STREAM_SCALE + 1))
+        fs[lane, SC_R] = 1.0 + rpar[R_SCALE_SIGMA] * e_r
+        fs[lane, SC_L] = 1.0 + rpar[R_SCALE_SIGMA] * e_l

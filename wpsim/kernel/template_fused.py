@@ -20,6 +20,7 @@ import math
 import numba
 
 from wpsim.kernel import phases
+from wpsim.kernel import stages as rl
 from wpsim.kernel.records import Ref
 from wpsim.kernel.stages import (
     ARRIVED,
@@ -115,6 +116,10 @@ def _call_law(err, ref, gains, memory):
 
 # compile-time flags of this kernel (numba freezes module globals into the compiled code)
 EXACT = False
+REAL = False
+ODO = False
+FIXES = False
+NOISE = False
 
 # --- end LAW ---
 
@@ -141,6 +146,8 @@ def run(
     seg_sin,
     count,
     par,
+    keys,
+    rpar,
     out_f,
     out_i,
     done,
@@ -204,6 +211,8 @@ def run(
                 seg_cos,
                 seg_sin,
                 par,
+                keys,
+                rpar,
                 out_f,
                 out_i,
                 done,
@@ -224,6 +233,8 @@ def run(
                 seg_cos,
                 seg_sin,
                 par,
+                keys,
+                rpar,
                 out_f,
                 out_i,
                 done,
@@ -271,6 +282,8 @@ def _tick_plain(
     seg_cos,
     seg_sin,
     par,
+    keys,
+    rpar,
     out_f,
     out_i,
     done,
@@ -279,6 +292,29 @@ def _tick_plain(
     errv,
 ):
     """:func:`_tick` without the trace (its code gone: measured 2.5 ns per robot-step less)."""
+    if REAL:  # a compile-time constant: the other branch is not compiled in
+        return _tick_real(
+            fs,
+            ints,
+            mem,
+            glane,
+            dead,
+            ctl,
+            m,
+            xy,
+            seg_cos,
+            seg_sin,
+            par,
+            keys,
+            rpar,
+            out_f,
+            out_i,
+            done,
+            tr_f,
+            tr_i,
+            errv,
+            False,
+        )
     return _tick(
         fs,
         ints,
@@ -314,6 +350,8 @@ def _tick_traced(
     seg_cos,
     seg_sin,
     par,
+    keys,
+    rpar,
     out_f,
     out_i,
     done,
@@ -322,6 +360,29 @@ def _tick_traced(
     errv,
 ):
     """:func:`_tick`, recording a trace row per robot."""
+    if REAL:  # a compile-time constant: the other branch is not compiled in
+        return _tick_real(
+            fs,
+            ints,
+            mem,
+            glane,
+            dead,
+            ctl,
+            m,
+            xy,
+            seg_cos,
+            seg_sin,
+            par,
+            keys,
+            rpar,
+            out_f,
+            out_i,
+            done,
+            tr_f,
+            tr_i,
+            errv,
+            True,
+        )
     return _tick(
         fs,
         ints,
@@ -495,6 +556,310 @@ def _tick(
             n_cos,
             n_sinc,
         )
+        step += 1
+        if step & (RENORM_EVERY - 1) == 0:
+            c, s = renormalise(c, s)
+        fs[lane, X] = x
+        fs[lane, Y] = y
+        fs[lane, TH] = th
+        fs[lane, C] = c
+        fs[lane, S] = s
+        ints[lane, STEP] = step
+    ctl[CTL_TRACE_N] = tr_n
+    ctl[CTL_DONE_N] = done_n
+    return n_dead
+
+
+@numba.njit(inline="always", _nrt=False)
+def _tick_real(
+    fs,
+    ints,
+    mem,
+    glane,
+    dead,
+    ctl,
+    m,
+    xy,
+    seg_cos,
+    seg_sin,
+    par,
+    keys,
+    rpar,
+    out_f,
+    out_i,
+    done,
+    tr_f,
+    tr_i,
+    errv,
+    tracing,
+):
+    """:func:`_tick` of a robot that can exist (:mod:`wpsim.realism`; compiled in only when
+    ``REAL``), in the same three phases:
+
+    A. at a control update (every ``R_EVERY`` steps): odometry (eq. 2 from the encoder ticks
+       since the last update; with ``FIXES`` the EKF's prediction, and its update at a fix),
+       then the selector (eq. 11), errors (eq. 3, 4, 9, 10) and the law on the *estimated*
+       pose (with ``ODO``; else the true pose);
+    B. at a control update: soft limits, eq. 7 and the wheel clip, the latency FIFO; every step:
+       each wheel's actuator (deadband, lag, acceleration limit), eq. 5 of the delivered wheel
+       speeds, the metric sums on the *true* pose (T against the active segment), the end of a
+       run (the robot believes it has arrived, or the time limit);
+    C. the true posture update (eq. 2) with the delivered (v, ω), and the encoders.
+
+    Between control updates the command is held (zero-order hold)."""
+    dt = par[P_DT]
+    half_dt = par[P_HALF_DT]
+    tol2 = par[P_TOL2]
+    v_min = par[P_V_MIN]
+    v_max = par[P_V_MAX]
+    w_max = par[P_W_MAX]
+    wheel_max = par[P_WHEEL_MAX]
+    a_v = par[P_A_V]
+    a_w = par[P_A_W]
+    b_v = par[P_B_V]
+    b_w = par[P_B_W]
+    v_r = par[P_V_R]
+    w_r = par[P_W_R]
+    n_cos = int(par[P_N_COS])
+    n_sinc = int(par[P_N_SINC])
+    every = int(rpar[rl.R_EVERY])
+    lat = int(rpar[rl.R_LAT])
+    fix_per_step = rpar[rl.R_FIX_PER_STEP]
+    deadband = rpar[rl.R_DEADBAND]
+    lag = rpar[rl.R_LAG]
+    dw_max = rpar[rl.R_DW_MAX]
+    ticks_per_rad = rpar[rl.R_TICKS_PER_RAD]
+    tick_rad = rpar[rl.R_TICK_RAD]
+    slip = rpar[rl.R_SLIP]
+    radius = rpar[rl.R_RADIUS]
+    track = rpar[rl.R_TRACK]
+    rxy = rpar[rl.R_FIX_XY] * rpar[rl.R_FIX_XY]
+    rth = rpar[rl.R_FIX_TH] * rpar[rl.R_FIX_TH]
+    tr_n = ctl[CTL_TRACE_N]
+    done_n = ctl[CTL_DONE_N]
+    n_dead = 0
+    # phase A: estimation, selector, errors and the law, at the control updates
+    for lane in range(m):
+        if dead[lane]:
+            continue
+        step = ints[lane, STEP]
+        if step == 0:
+            rl.init_real(fs, lane, keys[ints[lane, RUN]], rpar, NOISE)
+        if step % every != 0:
+            continue
+        if ODO:
+            if step > 0:
+                # eq. 2 dead reckoning from the ticks counted since the last update
+                if ticks_per_rad > 0.0:
+                    q_r = math.floor(fs[lane, rl.ENC_R] * ticks_per_rad) * tick_rad
+                    q_l = math.floor(fs[lane, rl.ENC_L] * ticks_per_rad) * tick_rad
+                else:
+                    q_r = fs[lane, rl.ENC_R]
+                    q_l = fs[lane, rl.ENC_L]
+                s_r = (q_r - fs[lane, rl.LAST_R]) * radius
+                s_l = (q_l - fs[lane, rl.LAST_L]) * radius
+                fs[lane, rl.LAST_R] = q_r
+                fs[lane, rl.LAST_L] = q_l
+                th_h = fs[lane, rl.THH]
+                if FIXES:
+                    rl.ekf_predict(fs, lane, th_h, s_r, s_l, rpar)
+                xh, yh, th_h, ch, sh = posture_update(
+                    fs[lane, rl.XH],
+                    fs[lane, rl.YH],
+                    th_h,
+                    fs[lane, rl.CH],
+                    fs[lane, rl.SH],
+                    0.5 * (s_r + s_l),
+                    (s_r - s_l) / track,
+                    1.0,
+                    0.5,
+                    EXACT,
+                    0,
+                    0,
+                )
+                ch, sh = renormalise(ch, sh)
+                fs[lane, rl.XH] = xh
+                fs[lane, rl.YH] = yh
+                fs[lane, rl.THH] = th_h
+                fs[lane, rl.CH] = ch
+                fs[lane, rl.SH] = sh
+                # fixes arrive every 1/fix_rate s; the latest is fused at this update
+                n_fix = math.floor(step * fix_per_step + 1e-9) if FIXES else 0.0
+                if FIXES and n_fix > fs[lane, rl.FIX_N]:
+                    fs[lane, rl.FIX_N] = n_fix
+                    key = keys[ints[lane, RUN]]
+                    n1, n2 = rl.normal_pair(
+                        rl.draw(key, step, rl.STREAM_FIX_A), rl.draw(key, step, rl.STREAM_FIX_B)
+                    )
+                    n3, _ = rl.normal_pair(
+                        rl.draw(key, step, rl.STREAM_FIX_C),
+                        rl.draw(key, step, rl.STREAM_FIX_C + 1),
+                    )
+                    rl.ekf_update(
+                        fs,
+                        lane,
+                        fs[lane, X] + rpar[rl.R_FIX_XY] * n1,
+                        fs[lane, Y] + rpar[rl.R_FIX_XY] * n2,
+                        fs[lane, TH] + rpar[rl.R_FIX_TH] * n3,
+                        rxy,
+                        rth,
+                    )
+            x = fs[lane, rl.XH]
+            y = fs[lane, rl.YH]
+            c = fs[lane, rl.CH]
+            s = fs[lane, rl.SH]
+        else:
+            x = fs[lane, X]
+            y = fs[lane, Y]
+            c = fs[lane, C]
+            s = fs[lane, S]
+        p = ints[lane, PROW]
+        last = ints[lane, LAST]
+        k, wx, wy, cphi, sphi, dx, dy, d2, arrived = select_waypoint(
+            xy,
+            seg_cos,
+            seg_sin,
+            p,
+            ints[lane, K],
+            last,
+            x,
+            y,
+            fs[lane, WX],
+            fs[lane, WY],
+            fs[lane, CPHI],
+            fs[lane, SPHI],
+            tol2,
+        )
+        err = tracking_error(x, y, c, s, cphi, sphi, dx, dy, d2)
+        ref = Ref(wx, wy, cphi, sphi, k, last, v_r, w_r, v_min, v_max, w_max, dt, xy[p])
+        v_cmd, w_cmd = _call_law(err, ref, glane[lane], mem[lane])
+        ints[lane, K] = k
+        ints[lane, ARRIVED] = 1 if arrived else 0
+        fs[lane, WX] = wx
+        fs[lane, WY] = wy
+        fs[lane, CPHI] = cphi
+        fs[lane, SPHI] = sphi
+        fs[lane, rl.V_LAW] = v_cmd
+        fs[lane, rl.W_LAW] = w_cmd
+        fs[lane, U_XE] = err.x_e
+        fs[lane, U_YE] = err.y_e
+    # phase B: at an update the command (limits, eq. 7, clip, FIFO); every step the actuators,
+    # eq. 5, the metric sums on the true pose, the end of a run
+    for lane in range(m):
+        if dead[lane]:
+            n_dead += 1
+            continue
+        step = ints[lane, STEP]
+        if step % every == 0:
+            v_cmd = fs[lane, rl.V_LAW]
+            w_cmd = fs[lane, rl.W_LAW]
+            if not (math.isfinite(v_cmd) and math.isfinite(w_cmd)):
+                errv[0] = v_cmd
+                errv[1] = w_cmd
+                ctl[CTL_ERR_LANE] = lane
+                return -1
+            v_c, w_c = soft_limits(v_cmd, w_cmd, v_min, v_max, w_max)
+            _, _, wr_c, wl_c, clipped = wheels(v_c, w_c, a_v, a_w, b_v, b_w, wheel_max)
+            fs[lane, rl.WC_R] = wr_c
+            fs[lane, rl.WC_L] = wl_c
+            fs[lane, rl.SAT_H] = 1.0 if (v_c != v_cmd or w_c != w_cmd or clipped) else 0.0
+            if lat > 0:  # the command of L updates ago reaches the motors (0 before the first)
+                slot = rl.FIFO + 2 * ((step // every) % lat)
+                fs[lane, rl.U_R] = fs[lane, slot]
+                fs[lane, rl.U_L] = fs[lane, slot + 1]
+                fs[lane, slot] = wr_c
+                fs[lane, slot + 1] = wl_c
+            else:
+                fs[lane, rl.U_R] = wr_c
+                fs[lane, rl.U_L] = wl_c
+        wr = rl.actuator(fs[lane, rl.U_R], fs[lane, rl.WD_R], deadband, lag, dw_max)
+        wl = rl.actuator(fs[lane, rl.U_L], fs[lane, rl.WD_L], deadband, lag, dw_max)
+        fs[lane, rl.WD_R] = wr
+        fs[lane, rl.WD_L] = wl
+        v = b_v * (wr + wl)  # eq. 5 of the delivered wheel speeds
+        w = b_w * (wr - wl)
+        x = fs[lane, X]
+        y = fs[lane, Y]
+        cross = fs[lane, CPHI] * (fs[lane, WY] - y) - fs[lane, SPHI] * (fs[lane, WX] - x)
+        accumulate(fs, lane, step, cross, v, w, v_r, fs[lane, rl.SAT_H] != 0.0)
+        if tracing:
+            tr_f[T_X, tr_n] = x
+            tr_f[T_Y, tr_n] = y
+            tr_f[T_TH, tr_n] = fs[lane, TH]
+            tr_f[T_V_CMD, tr_n] = fs[lane, rl.V_LAW]
+            tr_f[T_W_CMD, tr_n] = fs[lane, rl.W_LAW]
+            tr_f[T_V, tr_n] = v
+            tr_f[T_W, tr_n] = w
+            tr_f[T_WR, tr_n] = fs[lane, rl.WC_R]
+            tr_f[T_WL, tr_n] = fs[lane, rl.WC_L]
+            tr_f[T_XE, tr_n] = fs[lane, U_XE]
+            tr_f[T_YE, tr_n] = fs[lane, U_YE]
+            tr_f[T_CROSS, tr_n] = cross
+            tr_f[rl.T_WRD, tr_n] = wr
+            tr_f[rl.T_WLD, tr_n] = wl
+            if ODO:
+                tr_f[rl.T_XH, tr_n] = fs[lane, rl.XH]
+                tr_f[rl.T_YH, tr_n] = fs[lane, rl.YH]
+                tr_f[rl.T_THH, tr_n] = fs[lane, rl.THH]
+            else:
+                tr_f[rl.T_XH, tr_n] = x
+                tr_f[rl.T_YH, tr_n] = y
+                tr_f[rl.T_THH, tr_n] = fs[lane, TH]
+            tr_i[T_RUN, tr_n] = ints[lane, RUN]
+            tr_i[T_STEP, tr_n] = step
+            tr_i[T_WAYPOINT, tr_n] = ints[lane, K]
+            tr_n += 1
+        arrived = ints[lane, ARRIVED] != 0
+        if arrived or step >= ints[lane, NLIM]:
+            finish(fs, ints, lane, out_f, out_i, arrived)
+            done[done_n] = ints[lane, RUN]
+            done_n += 1
+            dead[lane] = 1
+            n_dead += 1
+            continue
+        fs[lane, U_V] = v
+        fs[lane, U_W] = w
+    # phase C: the true posture update (eq. 2) and the encoders
+    for lane in range(m):
+        if dead[lane]:
+            continue
+        step = ints[lane, STEP]
+        x, y, th, c, s = posture_update(
+            fs[lane, X],
+            fs[lane, Y],
+            fs[lane, TH],
+            fs[lane, C],
+            fs[lane, S],
+            fs[lane, U_V],
+            fs[lane, U_W],
+            dt,
+            half_dt,
+            EXACT,
+            n_cos,
+            n_sinc,
+        )
+        if ODO:
+            a_r = fs[lane, rl.WD_R] * dt  # the wheels' true rotation over the step, rad
+            a_l = fs[lane, rl.WD_L] * dt
+            e_r = a_r * fs[lane, rl.SC_R]
+            e_l = a_l * fs[lane, rl.SC_L]
+            if NOISE and slip > 0.0:
+                key = keys[ints[lane, RUN]]
+                # slip: σ √|s| mm on a travel of s mm, as wheel angle (÷ radius)
+                e_r += (
+                    slip
+                    * math.sqrt(abs(a_r) * radius)
+                    / radius
+                    * rl.triangular(rl.draw(key, step, rl.STREAM_SLIP_R))
+                )
+                e_l += (
+                    slip
+                    * math.sqrt(abs(a_l) * radius)
+                    / radius
+                    * rl.triangular(rl.draw(key, step, rl.STREAM_SLIP_L))
+                )
+            fs[lane, rl.ENC_R] += e_r
+            fs[lane, rl.ENC_L] += e_l
         step += 1
         if step & (RENORM_EVERY - 1) == 0:
             c, s = renormalise(c, s)
