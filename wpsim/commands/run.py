@@ -5,25 +5,90 @@ Examples::
     wpsim run --scenario turn --turn-deg 135 --controller new --json
     wpsim run --scenario complex --controller standard --gains 0.03,7.13,7.02 --dt 0.005
     wpsim run --waypoints path.csv --tolerance 5 --integrator exact --t-max 120
+    wpsim run --scenario turn --turn-deg 135 --controller new --robot-model realistic --json
+    wpsim run --robot-model realistic --latency 0 --slip-sigma 0.1 --noise-seed 3
 
 The output is a table of the metrics of :mod:`wpsim.metrics` with their units, or with
 ``--json`` one JSON object: the metrics of :meth:`wpsim.metrics.RunMetrics.row` at the top level
 (``time_to_goal`` is null if the robot did not arrive), plus ``controller``, ``gains``, ``path``,
 ``settings``, ``kernel`` (``engine``: "fused" or "batched"; ``compile_seconds``: time spent
-compiling the step kernel, or loading it from the on-disk cache; ``compiled_from_cache``) and
-``units``.
+compiling the step kernel, or loading it from the on-disk cache; ``compiled_from_cache``),
+``robot_model`` (``name``: ideal, realistic or custom, and every parameter of
+:class:`wpsim.realism.Realism` with the noise seed; null for "none": no acceleration limit, control
+at every step) and ``units``.
+
+The robot model (:mod:`wpsim.realism`): ``--robot-model ideal|realistic`` picks a preset, and
+one flag per parameter (``--wheel-accel-max``, ``--motor-tau``, …, generated from
+:data:`wpsim.realism.PARAMETERS`) overrides it; ``--noise-seed`` seeds the run's noise. Bad values
+(a negative time constant, a latency that is not a whole number of control periods, …) are
+one-line errors with exit status 2, before any work.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import math
 import sys
 
 from wpsim import defaults
+from wpsim.cli import UsageError
 from wpsim.commands import _common
 from wpsim.metrics import METRIC_COLUMNS
+from wpsim.realism import PARAMETERS, PRESETS, Parameter, Realism, model, parse_value
 from wpsim.sim import simulate
+
+#: The noise seed's flag (not a parameter of the model's physics, so not in PARAMETERS).
+NOISE_SEED = Parameter("noise_seed", "", "seed of the run's noise (with the run's id), >= 0")
+
+
+def add_realism_options(parser: argparse.ArgumentParser) -> None:
+    """Add ``--robot-model`` and one flag per :data:`wpsim.realism.PARAMETERS` (and
+    ``--noise-seed``), each default None: the preset's value."""
+    group = parser.add_argument_group(
+        "robot model", "actuators, sensing, estimation and timing (wpsim.realism; docs/realism.md)"
+    )
+    group.add_argument(
+        "--robot-model",
+        choices=sorted(PRESETS),
+        default="ideal",
+        help="preset (default ideal: the paper's model; realistic: an e-puck-like robot)",
+    )
+    for p in (*PARAMETERS, NOISE_SEED):
+        unit = f", {p.unit}" if p.unit and p.unit != "1" else ""
+        group.add_argument(
+            p.flag,
+            dest=f"rm_{p.name}",
+            type=_common.arg_type(functools.partial(parse_value, p.name), p.name),
+            default=None,
+            metavar="VALUE",
+            help=f"{p.help}{unit} (default: the preset's)",
+        )
+
+
+def realism_from_args(args: argparse.Namespace, dt: float) -> Realism:
+    """The :class:`Realism` of the flags of :func:`add_realism_options`, checked against the
+    time step ``dt`` (s). Raises UsageError (one line) for a bad combination."""
+    overrides = {
+        p.name: getattr(args, f"rm_{p.name}")
+        for p in (*PARAMETERS, NOISE_SEED)
+        if getattr(args, f"rm_{p.name}", None) is not None
+    }
+    try:
+        realism = model(args.robot_model, **overrides)
+        realism.timing(dt)
+    except ValueError as exc:
+        raise UsageError(f"robot model: {exc}") from None
+    return realism
+
+
+def realism_record(realism: Realism) -> dict[str, object]:
+    """The model as JSON values: its name and every parameter (None for inf / none)."""
+    out: dict[str, object] = {"name": realism.label}
+    for name, value in realism.to_dict().items():
+        out[name] = None if isinstance(value, float) and math.isinf(value) else value
+    return out
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -39,10 +104,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _common.add_settings_options(parser)
     _common.add_robot_option(parser)
     _common.add_start_option(parser)
+    add_realism_options(parser)
     parser.add_argument(
         "--json", action="store_true", help="print one JSON object instead of a table"
     )
     parser.set_defaults(func=run)
+
+
+def _compiled_law(controller: object) -> object | None:
+    from wpsim.controllers import compiled_law
+
+    return compiled_law(controller)
 
 
 def _t_max(settings_t_max: float | None, length: float, v_ref: float) -> tuple[float, str]:
@@ -71,8 +143,22 @@ def run(args: argparse.Namespace) -> int:
     settings = _common.settings_from_args(args)
     robot = _common.robot_from_args(args)
     start = _common.start_from_args(args)
+    realism = realism_from_args(args, settings.dt)
+    if not realism.is_ideal and _compiled_law(controller) is None:
+        raise UsageError(
+            f"--robot-model {realism.label}: controller {controller.name!r} has no compiled law "
+            "(only the ideal model runs batched controllers)"
+        )
 
-    result = simulate(path, controller, gains, robot=robot, settings=settings, start=start)
+    result = simulate(
+        path,
+        controller,
+        gains,
+        robot=robot,
+        settings=settings,
+        start=start,
+        robot_model=realism,
+    )
     metrics = result.run.row(0)
     t_max, t_max_rule = _t_max(settings.t_max, path.length, robot.v_ref)
     gain_map = dict(zip(result.gain_names, (float(g) for g in gains), strict=True))
@@ -94,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
             "integrator": settings.integrator,
             "robot": args.robot,
         }
+        record["robot_model"] = realism_record(realism)
         record["kernel"] = {
             "engine": result.engine,
             "compile_seconds": result.compile_seconds,
@@ -105,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
             "settings.tolerance": "mm",
             "settings.t_max": "s",
             "kernel.compile_seconds": "s",
-        }
+        } | {f"robot_model.{p.name}": p.unit for p in PARAMETERS if p.unit}
         print(json.dumps(record, allow_nan=False))
         return 0
 
@@ -116,6 +203,11 @@ def run(args: argparse.Namespace) -> int:
         f"robot {args.robot}; dt {settings.dt:g} s; tolerance d_T {settings.tolerance:g} mm; "
         f"t_max {t_max:.6g} s ({t_max_rule}); integrator {settings.integrator}",
     ]
+    if not realism.is_ideal:
+        params = ", ".join(
+            f"{k} {_format_value(v)}" for k, v in realism_record(realism).items() if k != "name"
+        )
+        lines.append(f"robot model {realism.label}: {params}")
     if start is not None:
         lines.append(
             f"start pose x {start.x[0]:g} mm, y {start.y[0]:g} mm, heading {start.heading[0]:g} rad"
