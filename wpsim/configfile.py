@@ -214,3 +214,23 @@ def choice(options: Sequence[str] | Collection[str]) -> Callable[[object], str]:
         return value
 
     return parse
+
+
+def realism_table(value: object) -> tuple[tuple[str, object], ...]:
+    """A table of robot-model parameters (keys :attr:`wpsim.realism.Parameter.key`, e.g.
+    ``{ latency = 0, slip-sigma = 0.1 }``) as (field name, value) pairs, each value parsed by
+    :func:`wpsim.realism.parse_value`."""
+    from wpsim.realism import PARAMETERS, parse_value
+
+    if not isinstance(value, Mapping):
+        raise ValueError(f"expected a table of robot-model parameters, got {value!r}")
+    by_key = {p.key: p.name for p in PARAMETERS}
+    out = []
+    for key, v in value.items():
+        if key not in by_key:
+            raise ValueError(f"unknown robot-model parameter {key!r}; choose {', '.join(by_key)}")
+        try:
+            out.append((by_key[key], parse_value(by_key[key], v)))
+        except ValueError as exc:
+            raise ValueError(f"{key}: {exc}") from None
+    return tuple(out)

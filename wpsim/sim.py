@@ -428,7 +428,14 @@ def simulate(
     realism = _realism(robot_model)
     real = not realism.is_ideal
     par = engine.parameters(robot, dt, settings.tolerance, exact)
-    flags: tuple[tuple[str, object], ...] = (("EXACT", exact),)
+    # the template's compile-time flags, all given (the generated module defines only these)
+    flags: tuple[tuple[str, object], ...] = (
+        ("EXACT", exact),
+        ("REAL", False),
+        ("ODO", False),
+        ("FIXES", False),
+        ("NOISE", False),
+    )
     extra: dict[str, object] = {}
     if real:
         from wpsim.controllers import compiled_law as _compiled

@@ -52,6 +52,10 @@ from wpsim.logs.schemas import trace_mode
 from wpsim.metrics import RunMetrics
 from wpsim.paths import PathBatch, Polyline, RandomPolylineSpec
 from wpsim.progress import Progress
+from wpsim.realism import IDEAL, Realism
+from wpsim.realism import PARAMETERS as REALISM_PARAMETERS
+from wpsim.realism import PRESETS as REALISM_PRESETS
+from wpsim.realism import model as realism_model
 from wpsim.robot import PRESETS, Robot
 from wpsim.sim import INTEGRATORS, SimSettings, simulate
 
@@ -83,6 +87,7 @@ class RunSpec:
             defaults), ``tuned`` (point A of a tuning summary, :attr:`SweepConfig.tuned`) or
             ``custom`` (listed in :attr:`SweepConfig.gains`; ``custom 1``, ``custom 2``, … when
             a controller has several). Tables group runs by controller and gain set.
+        robot_model: the robot model (:mod:`wpsim.realism`); its noise is keyed by ``run``.
     """
 
     run: int
@@ -279,6 +284,9 @@ class SweepKeys:
     t_max: float | None = None
     integrator: str | None = None
     robot: str | None = None
+    robot_models: tuple[str, ...] | None = None
+    realism: tuple[tuple[str, object], ...] | None = None
+    noise_seed: int | None = None
     batch_size: int | None = None
     allow_large: bool | None = None
 
@@ -319,6 +327,9 @@ class SweepKeys:
             t_max=t.get("t-max", c.positive),
             integrator=t.get("integrator", c.choice(INTEGRATORS)),
             robot=t.get("robot", c.choice(sorted(PRESETS))),
+            robot_models=t.get("robot-models", c.names),
+            realism=t.get("realism", c.realism_table),
+            noise_seed=t.get("noise-seed", _whole),
             batch_size=t.get("batch-size", _whole_at_least_1),
             allow_large=t.get("allow-large", c.boolean),
         )
@@ -396,6 +407,9 @@ class SweepKeys:
             t_max=self.t_max,
             integrator=defaults.INTEGRATOR if self.integrator is None else self.integrator,
             robot="paper" if self.robot is None else self.robot,
+            robot_models=("ideal",) if self.robot_models is None else self.robot_models,
+            realism=self.realism or (),
+            noise_seed=0 if self.noise_seed is None else self.noise_seed,
             batch_size=DEFAULT_BATCH_SIZE if self.batch_size is None else self.batch_size,
             trace="full" if self.trace is None else self.trace,
             pose_rate=10.0 if self.pose_rate is None else self.pose_rate,
@@ -432,6 +446,13 @@ class SweepConfig:
             ``tolerance``).
         t_max, integrator: simulation settings (see :class:`wpsim.sim.SimSettings`).
         robot: a key of :data:`wpsim.robot.PRESETS`.
+        robot_models: the robot models, a sweep axis (key ``robot-models``): names of
+            :data:`wpsim.realism.PRESETS`; every run is repeated under each (outermost: the
+            ideal runs keep the ids of the sweep without the axis).
+        realism: (parameter, value) overrides of every model but ideal (key ``realism``, a
+            table such as ``{ latency = 0, slip-sigma = 0.1 }``).
+        noise_seed: the models' noise seed (key ``noise-seed``); each run's noise is keyed by
+            it and the run's id, so it does not depend on the batch size.
         batch_size: runs per simulation batch (lanes of one :func:`~wpsim.sim.simulate`).
         trace: the trace logged: ``"full"`` (every step), ``"every:K"`` (every K-th step of
             each run) or ``"none"`` (legs, metrics and poses only); True/False mean full/none.
@@ -459,6 +480,9 @@ class SweepConfig:
     t_max: float | None = None
     integrator: str = defaults.INTEGRATOR
     robot: str = "paper"
+    robot_models: tuple[str, ...] = ("ideal",)
+    realism: tuple[tuple[str, object], ...] = ()
+    noise_seed: int = 0
     batch_size: int = DEFAULT_BATCH_SIZE
     trace: str = "full"
     pose_rate: float = 10.0
@@ -498,6 +522,7 @@ class SweepConfig:
         for d in self.dts:
             for tol in self.tolerances:
                 self.settings(d, tol)  # checks tolerance, t_max, integrator
+        self._check_models()
         for file in self.waypoints:
             if not os.path.isfile(file):
                 raise ValueError(f"waypoints: file {file!r} does not exist")
@@ -524,6 +549,50 @@ class SweepConfig:
             raise ValueError("seeds: a seed is listed twice")
         if seeds and (seeds.start if isinstance(seeds, range) else min(seeds)) < 0:
             raise ValueError("seeds must be >= 0")
+
+    def models(self) -> tuple[Realism, ...]:
+        """The :class:`wpsim.realism.Realism` of each of :attr:`robot_models`."""
+        out = []
+        for name in self.robot_models:
+            if name == "ideal":
+                out.append(IDEAL)
+            else:
+                out.append(
+                    realism_model(name, **dict(self.realism), noise_seed=self.noise_seed)
+                )
+        return tuple(out)
+
+    def _check_models(self) -> None:
+        if not self.robot_models:
+            raise ValueError("robot-models: give at least one robot model (e.g. ideal)")
+        if len(set(self.robot_models)) != len(self.robot_models):
+            raise ValueError(f"robot-models: a model is listed twice: {list(self.robot_models)}")
+        for name in self.robot_models:
+            if name not in REALISM_PRESETS:
+                raise ValueError(
+                    f"robot-models: unknown robot model {name!r}; choose "
+                    f"{', '.join(REALISM_PRESETS)}"
+                )
+        if self.realism and all(n == "ideal" for n in self.robot_models):
+            raise ValueError("realism: applies only to robot models other than ideal")
+        if isinstance(self.noise_seed, bool) or not isinstance(self.noise_seed, int):
+            raise ValueError(f"noise-seed must be a whole number >= 0, got {self.noise_seed!r}")
+        try:
+            models = self.models()
+            for m in models:
+                for d in self.dts:
+                    m.timing(d)
+        except ValueError as exc:
+            raise ValueError(f"realism: {exc}") from None
+        for m in models:
+            if m.is_ideal:
+                continue
+            for name in self.controllers:
+                if compiled_law(controllers.get(name)) is None:
+                    raise ValueError(
+                        f"robot-models: {m.label!r} needs controllers with a compiled law; "
+                        f"{name!r} has only a batched command"
+                    )
 
     def _check_controllers(self) -> None:
         if not self.controllers:
@@ -633,6 +702,13 @@ class SweepConfig:
                 opts[key] = list(mine)
         if "random" not in self.scenarios:
             del opts["spec"]
+        if self.robot_models != ("ideal",):
+            opts["robot-models"] = list(self.robot_models)
+        if self.realism:
+            keys = {p.name: p.key for p in REALISM_PARAMETERS}
+            opts["realism"] = {keys[k]: _realism_value(v) for k, v in self.realism}
+        if self.noise_seed:
+            opts["noise-seed"] = self.noise_seed
         opts["out"] = self.out
         if self.allow_large:
             opts["allow-large"] = True
@@ -711,20 +787,32 @@ class SweepConfig:
         return tuple(sets)
 
     def runs(self) -> list[RunSpec]:
-        """Every run: for each path, controller, gain set, dt, tolerance and heading offset,
-        in order."""
+        """Every run: for each robot model, path, controller, gain set, dt, tolerance and
+        heading offset, in order."""
         out: list[RunSpec] = []
-        for scenario, poly, seed in self.polylines():
-            for ctrl in self.controllers:
-                for label, g in self.gain_sets(ctrl):
-                    for dt in self.dts:
-                        for tol in self.tolerances:
-                            for off in self.heading_offsets:
-                                out.append(
-                                    RunSpec(
-                                        len(out), scenario, poly, ctrl, g, seed, dt, off, label, tol
+        polylines = self.polylines()
+        for model in self.models():
+            for scenario, poly, seed in polylines:
+                for ctrl in self.controllers:
+                    for label, g in self.gain_sets(ctrl):
+                        for dt in self.dts:
+                            for tol in self.tolerances:
+                                for off in self.heading_offsets:
+                                    out.append(
+                                        RunSpec(
+                                            len(out),
+                                            scenario,
+                                            poly,
+                                            ctrl,
+                                            g,
+                                            seed,
+                                            dt,
+                                            off,
+                                            label,
+                                            tol,
+                                            model,
+                                        )
                                     )
-                                )
         return out
 
     @property
@@ -743,7 +831,7 @@ class SweepConfig:
         """Runs of the sweep (the length of :meth:`runs`), counted without listing them."""
         sets = sum(len(self.gain_sets(c)) for c in self.controllers)
         repeats = len(self.dts) * len(self.tolerances) * len(self.heading_offsets)
-        return self.n_paths * sets * repeats
+        return self.n_paths * sets * repeats * len(self.robot_models)
 
     def path_bounds(self) -> list[tuple[int, float]]:
         """(count, longest length mm) of the paths of each scenario and waypoints file, without
@@ -771,6 +859,7 @@ class SweepConfig:
             sum(len(self.gain_sets(c)) for c in self.controllers)
             * len(self.heading_offsets)
             * len(self.tolerances)
+            * len(self.robot_models)
         )
         steps = pose_samples = 0.0
         for dt in self.dts:
@@ -836,6 +925,12 @@ def _toml_value(value: object) -> str:
     raise TypeError(f"cannot write {type(value).__name__} to TOML")
 
 
+def _realism_value(value: object) -> object:
+    """A realism parameter's value as TOML can write it (None, the every-step control
+    period, as "none")."""
+    return "none" if value is None else value
+
+
 def to_toml(config: SweepConfig) -> str:
     """:meth:`SweepConfig.to_toml` (kept for scripts)."""
     return config.to_toml()
@@ -891,11 +986,11 @@ class _Feed:
 
 
 def batches(runs: Sequence[RunSpec], batch_size: int) -> list[list[RunSpec]]:
-    """Runs grouped by (controller, dt, tolerance) in run order (the runs of one
-    :func:`~wpsim.sim.simulate` call share its settings), each group cut into batches."""
-    groups: dict[tuple[str, float, float], list[RunSpec]] = {}
+    """Runs grouped by (controller, dt, tolerance, robot model) in run order (the runs of
+    one :func:`~wpsim.sim.simulate` call share its settings), each group cut into batches."""
+    groups: dict[tuple[str, float, float, Realism], list[RunSpec]] = {}
     for r in runs:
-        groups.setdefault((r.controller, r.dt, r.tolerance), []).append(r)
+        groups.setdefault((r.controller, r.dt, r.tolerance, r.robot_model), []).append(r)
     out = []
     for group in groups.values():
         out += [group[i : i + batch_size] for i in range(0, len(group), batch_size)]
@@ -988,6 +1083,8 @@ def run_sweep(
                 lanes=lanes,
                 threads=1,  # one kernel clock for the log's time line; the other core compresses
                 on_complete=feed.complete,
+                robot_model=group[0].robot_model,
+                noise_ids=[r.run for r in group],  # a run's noise is its own, whatever its batch
             )
             log.end_batch(sink, result.run, dt=dt)
             done += len(group)
@@ -1042,7 +1139,7 @@ def _run_info(
         "t_max": float(t_max),
         "integrator": settings.integrator,
         "v_ref": v_ref,
-        **robot_fields(robot),
+        **robot_fields(robot, r.robot_model.label, r.robot_model),
     }
 
 

@@ -133,14 +133,18 @@ IDEAL_DERIVED: tuple[str, ...] = (
 #: table has them (null for runs of other models). A model that is not "ideal" stores every
 #: column it is given; those not listed here are still listed in the log (metadata
 #: ``trace_columns``, written when the file completes) and read.
+_REALISM_COLUMNS = (
+    "wheel_right_delivered",
+    "wheel_left_delivered",
+    "est_x",
+    "est_y",
+    "est_heading",
+)
+#: (the columns of :data:`wpsim.sim.REALISM_TRACE_FIELDS`: the delivered wheel speeds and the
+#: estimated pose; with these models ``wheel_right``/``wheel_left`` are the commanded ones.)
 MODEL_COLUMNS: dict[str, tuple[str, ...]] = {
-    "realistic": (
-        "wheel_right_delivered",
-        "wheel_left_delivered",
-        "est_x",
-        "est_y",
-        "est_heading",
-    ),
+    "realistic": _REALISM_COLUMNS,
+    "custom": _REALISM_COLUMNS,
 }
 
 

@@ -99,15 +99,26 @@ ROBOT_FIELDS = (
 )
 
 
-def robot_fields(robot: object, model: str = schemas.IDEAL) -> dict[str, object]:
-    """The robot fields of a RunInfo dict for a :class:`wpsim.robot.Robot` (and its model)."""
+def robot_fields(
+    robot: object, model: str = schemas.IDEAL, realism: object = None
+) -> dict[str, object]:
+    """The robot fields of a RunInfo dict for a :class:`wpsim.robot.Robot`, its model's name
+    and its :class:`wpsim.realism.Realism` (``robot_json`` then holds every parameter of the
+    model and its noise seed under ``realism``: inf and none as null)."""
     import dataclasses
+    import math
 
     values = dataclasses.asdict(robot)  # type: ignore[call-overload]
     out: dict[str, object] = {"robot_model": model}
     for name in ROBOT_FIELDS[1:]:
         out[name] = float(values[name])
-    out["robot_json"] = json.dumps({"model": model, **values}, sort_keys=True)
+    record: dict[str, object] = {"model": model, **values}
+    if realism is not None and model != schemas.IDEAL:
+        record["realism"] = {
+            k: None if isinstance(v, float) and math.isinf(v) else v
+            for k, v in realism.to_dict().items()  # type: ignore[attr-defined]
+        }
+    out["robot_json"] = json.dumps(record, sort_keys=True)
     return out
 
 
