@@ -155,7 +155,8 @@ def hand_log(tmp_path_factory: pytest.TempPathFactory) -> str:
 def test_turn_table_by_hand(hand_log: str) -> None:
     log = open_log(hand_log)
     table = analysis.turn_table(log.runs, log.legs(), bin_width=10.0)
-    assert table.columns == list(analysis.TURN_COLUMNS)
+    # the hand log's model is not ideal, so the tables name it (issue 13)
+    assert table.columns == analysis.with_model_column(analysis.TURN_COLUMNS)
     rows = {(r["controller"], r["turn_lo"]): r for r in table.iter_rows(named=True)}
     assert set(rows) == {("new", 90.0), ("standard", 90.0), ("standard", 130.0)}
 
@@ -267,7 +268,7 @@ def test_angular_effort_and_gain_sets_by_hand(tmp_path: Path) -> None:
 def test_scenario_table_by_hand(hand_log: str) -> None:
     log = open_log(hand_log)
     table = analysis.scenario_table(log.runs)
-    assert table.columns == list(analysis.SCENARIO_COLUMNS)
+    assert table.columns == analysis.with_model_column(analysis.SCENARIO_COLUMNS)
     new = table.filter(pl.col("controller") == "new").row(0, named=True)
     assert (new["scenario"], new["n_runs"]) == ("hand", 2)
     assert new["mean_cross_track"] == 3.0
@@ -305,7 +306,7 @@ def test_aggregate_cli_writes_and_prints_the_tables(
     scen = pl.read_parquet(out / "hand.scenarios.parquet")
     assert scen["n_runs"].to_list() == [2, 1]
     md = (out / "hand.md").read_text()
-    assert "| controller | gain_set | turn_lo |" in md
+    assert "| controller | gain_set | robot_model | turn_lo |" in md
     assert "active waypoint k+1" in md
 
 

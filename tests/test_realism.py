@@ -425,6 +425,17 @@ def test_sweep_axis_and_lossless_log(tmp_path: object) -> None:
             assert got.astype(values.dtype).tobytes() == values.tobytes(), (r.run, col)
         if r.robot_model.is_ideal:
             assert mine["est_x"].null_count() == len(mine)
+    # aggregation groups by robot model
+    from wpsim import analysis
+
+    table = analysis.scenario_table(log.runs)
+    assert table.columns[:4] == ["controller", "gain_set", "robot_model", "scenario"]
+    assert sorted(zip(table["robot_model"], table["scenario"], strict=True)) == [
+        ("ideal", "turn-135"),
+        ("ideal", "turn-60"),
+        ("realistic", "turn-135"),
+        ("realistic", "turn-60"),
+    ]
 
 
 def test_sweep_errors() -> None:

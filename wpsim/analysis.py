@@ -244,16 +244,41 @@ def _with_source(lf: pl.LazyFrame) -> pl.LazyFrame:
     return lf.with_columns(pl.lit(0, dtype=pl.UInt32).alias("source"))
 
 
+def _with_model(lf: pl.LazyFrame) -> pl.LazyFrame:
+    """``lf`` with a ``robot_model`` column ("ideal") if it has none (a runs table built by
+    hand, or read from a log before issue 13's models)."""
+    if "robot_model" in lf.collect_schema().names():  # "" (not recorded) is the ideal model
+        model = pl.col("robot_model")
+        return lf.with_columns(
+            pl.when(model == "").then(pl.lit("ideal")).otherwise(model).alias("robot_model")
+        )
+    return lf.with_columns(pl.lit("ideal").alias("robot_model"))
+
+
+def with_model_column(columns: tuple[str, ...]) -> list[str]:
+    """``columns`` with ``robot_model`` after ``gain_set``."""
+    i = columns.index("gain_set") + 1
+    return [*columns[:i], "robot_model", *columns[i:]]
+
+
+def _models_shown(table: pl.DataFrame) -> pl.DataFrame:
+    """``table`` without its ``robot_model`` column when every row is the ideal model: the
+    tables of logs of the paper's model keep the columns they always had."""
+    if "robot_model" in table.columns and (table["robot_model"] == "ideal").all():
+        return table.drop("robot_model")
+    return table
+
+
 def segments(runs: pl.DataFrame, *, bin_width: float = BIN_WIDTH) -> pl.LazyFrame:
     """One row per (run, interior waypoint k) of the complete runs: ``source``, ``run``, ``k``
     (Int64), ``turn_deg`` (|turn angle|, degrees), ``turn_lo``/``turn_hi`` (bin, degrees),
-    ``controller``, ``gain_set``, ``v_ref``."""
+    ``controller``, ``gain_set``, ``robot_model``, ``v_ref``."""
     if not (0 < bin_width <= 180):
         raise ValueError(f"bin width must be in (0, 180] degrees, got {bin_width}")
     return (
-        _with_source(runs.lazy())
+        _with_model(_with_source(runs.lazy()))
         .filter(pl.col("complete"))
-        .select("source", "run", "controller", "gain_set", "v_ref", "turn_angles")
+        .select("source", "run", "controller", "gain_set", "robot_model", "v_ref", "turn_angles")
         .with_columns(
             pl.int_ranges(1, pl.col("turn_angles").list.len() + 1, dtype=pl.Int64).alias("k")
         )
@@ -461,11 +486,12 @@ def pooled_quantile(legs: Legs, leg_group: np.ndarray, n_groups: int, q: float) 
 
 
 def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) -> pl.DataFrame:
-    """Per controller, gain set and turn bin (module docstring for the definitions), from the
+    """Per controller, gain set, robot model and turn bin (module docstring for the definitions), from the
     runs table and the logs' per-leg statistics alone (:meth:`wpsim.logs.Log.legs`; with
     several logs, :attr:`Sources.legs`, whose ``source`` matches the runs').
 
-    Columns: ``controller``, ``gain_set``; ``turn_lo``, ``turn_hi`` (deg); ``n_runs``,
+    Columns: ``controller``, ``gain_set``, ``robot_model`` (:mod:`wpsim.realism`; left out
+    when every run is of the ideal model, as in every log before issue 13); ``turn_lo``, ``turn_hi`` (deg); ``n_runs``,
     ``n_segments``, ``n_samples``; ``mean_cross_track`` (mm, eq. 12 per segment),
     ``mean_velocity_error`` (mm/s, eq. 13 per segment) and ``angular_effort`` (rad/s, Σ|Δω| per
     segment), each with ``_ci_low``/``_ci_high``;
@@ -479,7 +505,7 @@ def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) 
             "turn_table takes the logs' per-leg statistics (wpsim.logs.Log.legs(), or "
             "wpsim.analysis.load(...).legs), not a trace"
         )
-    keys = ["controller", "gain_set", "turn_lo", "turn_hi"]
+    keys = ["controller", "gain_set", "robot_model", "turn_lo", "turn_hi"]
     seg = (
         segments(runs, bin_width=bin_width)
         .select("source", "run", "k", *keys)
@@ -550,7 +576,7 @@ def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) 
             ("time_to_goal", "n_arrived"),
         ],
     )
-    return table.select(TURN_COLUMNS).sort(keys)
+    return _models_shown(table.select(with_model_column(TURN_COLUMNS)).sort(keys))
 
 
 def turn_table_from_trace(
@@ -558,7 +584,7 @@ def turn_table_from_trace(
 ) -> pl.DataFrame:
     """:func:`turn_table` computed from a trace instead of the logged legs (the former
     definition, reading every sample; p95 exact): to check a log, and the legs' p95."""
-    keys = ["controller", "gain_set", "turn_lo", "turn_hi"]
+    keys = ["controller", "gain_set", "robot_model", "turn_lo", "turn_hi"]
     seg = (
         segments(runs, bin_width=bin_width)
         .select("source", "run", "k", *keys)
@@ -613,10 +639,10 @@ def turn_table_from_trace(
             ("time_to_goal", "n_arrived"),
         ],
     )
-    return table.select(TURN_COLUMNS).sort(keys)
+    return _models_shown(table.select(with_model_column(TURN_COLUMNS)).sort(keys))
 
 
-#: Column order of :func:`turn_table`.
+#: Column order of :func:`turn_table` (``robot_model`` follows ``gain_set`` when shown).
 TURN_COLUMNS: tuple[str, ...] = (
     "controller",
     "gain_set",
@@ -645,7 +671,7 @@ TURN_COLUMNS: tuple[str, ...] = (
     "time_to_goal_ci_high",
 )
 
-#: Column order of :func:`scenario_table`.
+#: Column order of :func:`scenario_table` (``robot_model`` follows ``gain_set`` when shown).
 SCENARIO_COLUMNS: tuple[str, ...] = (
     "controller",
     "gain_set",
@@ -675,14 +701,15 @@ SCENARIO_COLUMNS: tuple[str, ...] = (
 
 
 def scenario_table(runs: pl.DataFrame) -> pl.DataFrame:
-    """Per controller, gain set and scenario, from the per-run metrics as logged: the mean over
+    """Per controller, gain set, robot model (a ``robot_model`` column unless every run is of
+    the ideal model) and scenario, from the per-run metrics as logged: the mean over
     runs of eq. 12 (``mean_cross_track``, mm), eq. 13 (``mean_velocity_error``, mm/s), a run's
     max |T| (``mean_max_cross_track``, mm) and ``angular_effort`` (Σ|Δω| over a run, rad/s), each
     with a t-interval; the largest ``max_cross_track`` (mm); arrival rate (Wilson) and mean time
     to goal of the arrived runs (s, t-interval). For the paper's sweep this is Table III."""
-    keys = ["controller", "gain_set", "scenario"]
+    keys = ["controller", "gain_set", "robot_model", "scenario"]
     grouped = (
-        runs.lazy()
+        _with_model(runs.lazy())
         .filter(pl.col("complete"))
         .group_by(keys)
         .agg(
@@ -708,7 +735,7 @@ def scenario_table(runs: pl.DataFrame) -> pl.DataFrame:
             ("time_to_goal", "n_arrived"),
         ],
     )
-    return table.select(SCENARIO_COLUMNS).sort(keys)
+    return _models_shown(table.select(with_model_column(SCENARIO_COLUMNS)).sort(keys))
 
 
 def recompute_metrics(runs: pl.DataFrame, trace: pl.LazyFrame) -> pl.DataFrame:
@@ -766,7 +793,8 @@ def report_turn_bins(
 ) -> tuple[pl.DataFrame, str]:
     """Per-run metrics (as logged) binned by each run's sharpest turn, in long form.
 
-    Columns: ``controller``, ``gain_set``, ``metric`` (mean_cross_track mm, mean_velocity_error
+    Columns: ``controller``, ``gain_set``, ``robot_model`` (left out when every run is of
+    the ideal model), ``metric`` (mean_cross_track mm, mean_velocity_error
     mm/s, max_cross_track mm, angular_effort rad/s, time_to_goal s over arrived runs,
     arrival_rate), ``turn_lo``,
     ``turn_hi``, ``turn_deg`` (bin centre, degrees), ``n`` (runs), ``mean``, ``ci_low``,
@@ -786,13 +814,13 @@ def report_turn_bins(
         "angular_effort",
         "time_to_goal",
     ]
-    index = ["controller", "gain_set", "turn_lo"]
+    index = ["controller", "gain_set", "robot_model", "turn_lo"]
     long = (
-        sharp.lazy()
+        _with_model(sharp.lazy())
         .select(*index, *metrics, pl.col("arrived").cast(pl.Float64))
         .unpivot(index=index, variable_name="metric", value_name="value")
         .drop_nulls("value")
-        .group_by("controller", "gain_set", "metric", "turn_lo")
+        .group_by("controller", "gain_set", "robot_model", "metric", "turn_lo")
         .agg(
             pl.len().cast(pl.UInt32).alias("n"),
             pl.col("value").sum().alias("_sum"),
@@ -817,6 +845,7 @@ def report_turn_bins(
     ).select(
         "controller",
         "gain_set",
+        "robot_model",
         "metric",
         "turn_lo",
         "turn_hi",
@@ -830,7 +859,8 @@ def report_turn_bins(
         f"each run is binned by its sharpest turn, in {bin_width:g}° bins; intervals are 95 % "
         "Student-t intervals over runs (Wilson for the arrival rate)"
     )
-    return table.sort("controller", "gain_set", "metric", "turn_lo"), sentence
+    table = table.sort("controller", "gain_set", "robot_model", "metric", "turn_lo")
+    return _models_shown(table), sentence
 
 
 # --------------------------------------------------------------------------- output
