@@ -42,10 +42,10 @@ What each part does, in the order of the paper's Fig. 4 (the kernel's stages,
   function) of a per-run key, made from ``noise_seed`` and the run's own id, and of (step,
   stream). A run's noise therefore never depends on its batch, lane, thread or neighbours: a
   batch of N runs equals N runs of one, bit for bit (numba's ``np.random`` keeps one state per
-  thread and is not used). The per-step slip noise is triangular (the sum of two uniforms,
-  scaled to the σ above): its sum over the hundreds of steps of a leg is normal to within the
-  central limit theorem, and it costs one 64-bit draw instead of a logarithm, a square root and a
-  sine. Scale errors and fix noise are normal (Box–Muller).
+  thread and is not used). The per-step slip noise is uniform (one 64-bit draw per step gives
+  both wheels' values, scaled to the σ above): its sum over the hundreds of steps of a leg is
+  normal to within the central limit theorem, and it costs a multiply-and-shift hash instead of
+  a logarithm, a square root and a sine. Scale errors and fix noise are normal (Box–Muller).
 
 Metrics are always computed on the true pose (:mod:`wpsim.metrics`), and a run ends when the
 robot *believes* it has arrived (the selector on the estimate) or at the time limit.

@@ -155,7 +155,7 @@ def real_parameters(realism: object, robot: object, dt: float) -> tuple[F64, int
     rpar[st.R_TICKS_PER_RAD] = ticks / (2.0 * math.pi) if ticks else 0.0
     rpar[st.R_TICK_RAD] = 2.0 * math.pi / ticks if ticks else 0.0
     slip = float(r.slip_sigma)  # type: ignore[attr-defined]
-    rpar[st.R_SLIP] = slip * math.sqrt(6.0)
+    rpar[st.R_SLIP] = slip * math.sqrt(12.0) / math.sqrt(radius)
     rpar[st.R_SCALE_SIGMA] = float(r.wheel_scale_sigma)  # type: ignore[attr-defined]
     rpar[st.R_RADIUS] = radius
     rpar[st.R_TRACK] = w_t
@@ -165,6 +165,12 @@ def real_parameters(realism: object, robot: object, dt: float) -> tuple[F64, int
     rpar[st.R_Q_SCALE] = float(r.wheel_scale_sigma) ** 2  # type: ignore[attr-defined]
     mm_per_tick = 2.0 * math.pi * radius / ticks if ticks else 0.0
     rpar[st.R_Q_TICK] = mm_per_tick * mm_per_tick / 6.0
+    # the odometry's turn over one period: at most 2 wheel_max r P dt / w_T, and the noise on
+    # top (a margin of 1.5); Taylor polynomials where they are exact to 1e-17, else libm
+    turn = 2.0 * float(robot.wheel_speed_max) * radius * timing.control_period / w_t  # type: ignore[attr-defined]
+    n_cos, n_sinc = st.taylor_counts(1.5 * turn)
+    rpar[st.R_ODO_NCOS] = n_cos
+    rpar[st.R_ODO_NSINC] = n_sinc
     return rpar, st.N_REAL_F + 2 * timing.latency_periods
 
 
@@ -276,7 +282,7 @@ def _lane_state(L: int, runs: Runs) -> tuple[np.ndarray, ...]:
 
     return (
         np.zeros((L, st.N_FLOAT + runs.extra_f)),
-        np.zeros((L, st.N_INT), np.int64),
+        np.zeros((L, st.N_INT + (st.N_REAL_I if runs.extra_f else 0)), np.int64),
         np.zeros((L, runs.memory_size)),
         np.zeros((L, runs.gains.shape[1])),
         np.zeros(L, np.int64),

@@ -35,7 +35,6 @@ from wpsim.kernel.stages import (
     CTL_Q_NEXT,
     CTL_TRACE_N,
     LAST,
-    N_INT,
     NLIM,
     P_A_V,
     P_A_W,
@@ -229,7 +228,7 @@ def compact(fs, ints, mem, glane, dead, ctl, n_dead):
         if keep != lane:
             for j in range(fs.shape[1]):  # N_FLOAT, or more with the realism fields
                 fs[keep, j] = fs[lane, j]
-            for j in range(N_INT):
+            for j in range(ints.shape[1]):  # N_INT, or more with the realism fields
                 ints[keep, j] = ints[lane, j]
             for j in range(mem.shape[1]):
                 mem[keep, j] = mem[lane, j]

@@ -397,7 +397,7 @@ FIFO = N_FLOAT + N_REAL_F
     R_DW_MAX,  # wheel_accel_max · dt, rad/s per step (inf: none)
     R_TICKS_PER_RAD,  # ticks per radian (0: no quantisation)
     R_TICK_RAD,  # radians per tick
-    R_SLIP,  # slip σ · √6 (the triangular draw has variance 1/6), √mm
+    R_SLIP,  # slip σ · √12 / √r: the uniform draw has variance 1/12; per √rad of wheel turn
     R_SCALE_SIGMA,  # relative
     R_RADIUS,  # wheel radius d_w / 2, mm
     R_TRACK,  # wheel track w_T, mm
@@ -406,8 +406,14 @@ FIFO = N_FLOAT + N_REAL_F
     R_Q_SLIP,  # EKF: slip σ², mm
     R_Q_SCALE,  # EKF: scale σ²
     R_Q_TICK,  # EKF: (mm per tick)² / 6, mm²
-) = range(17)
-N_RPAR = 17
+    R_ODO_NCOS,  # Taylor terms of the odometry's turn over one control period (0: libm)
+    R_ODO_NSINC,
+) = range(19)
+N_RPAR = 19
+# Int columns of the REAL variant's lanes after N_INT: steps to the next control update, the
+# latency FIFO's next slot.
+CNT, SLOT = range(N_INT, N_INT + 2)
+N_REAL_I = 2
 
 # Extra trace rows of the REAL variant (after N_TRACE_F).
 T_WRD, T_WLD, T_XH, T_YH, T_THH = range(N_TRACE_F, N_TRACE_F + 5)
@@ -420,7 +426,7 @@ _M2 = _U(0x94D049BB133111EB)
 _TWO_M32 = 2.0**-32
 _TWO_M53 = 2.0**-53
 #: Noise streams of one step (the counter is 8 · step + stream).
-STREAM_SLIP_R, STREAM_SLIP_L, STREAM_FIX_A, STREAM_FIX_B, STREAM_SCALE, STREAM_FIX_C = 0, 1, 2, 3, 4, 6
+STREAM_SLIP, STREAM_FIX_A, STREAM_FIX_B, STREAM_SCALE, STREAM_FIX_C = 0, 2, 3, 4, 6
 
 
 @numba.njit(inline="always")
@@ -439,18 +445,18 @@ def draw(key, step, stream):
 
 
 @numba.njit(inline="always")
-def triangular(z):
-    """u1 + u2 − 1 of the two 32-bit halves of z (uniform on [0, 1)): mean 0, variance 1/6."""
-    u1 = float(z >> _U(32)) * _TWO_M32
-    u2 = float(z & _U(0xFFFFFFFF)) * _TWO_M32
-    return u1 + u2 - 1.0
+def uniform_pair(z):
+    """Two values uniform on [−1/2, 1/2) (variance 1/12) from the 32-bit halves of z."""
+    hi = np.int64(z >> _U(32))
+    lo = np.int64(z & _U(0xFFFFFFFF))
+    return float(hi) * _TWO_M32 - 0.5, float(lo) * _TWO_M32 - 0.5
 
 
 @numba.njit(inline="always")
 def normal_pair(z1, z2):
     """Two standard normal values by Box–Muller from two 64-bit draws."""
-    u1 = (float(z1 >> _U(11)) + 1.0) * _TWO_M53  # (0, 1]
-    u2 = float(z2 >> _U(11)) * _TWO_M53
+    u1 = (float(np.int64(z1 >> _U(11))) + 1.0) * _TWO_M53  # (0, 1]
+    u2 = float(np.int64(z2 >> _U(11))) * _TWO_M53
     r = math.sqrt(-2.0 * math.log(u1))
     a = 2.0 * math.pi * u2
     return r * math.cos(a), r * math.sin(a)
@@ -479,15 +485,13 @@ def wrap(a):
 
 
 @numba.njit(inline="always")
-def ekf_predict(fs, lane, th, s_r, s_l, rpar):
+def ekf_predict(fs, lane, cm, sm, s_r, s_l, rpar):
     """Propagate the EKF covariance over one odometry increment (wheel travels s_r, s_l, mm)
-    from heading θ: P ← F P Fᵀ + G Q Gᵀ, F = ∂(eq. 2)/∂(x, y, θ), G = ∂(eq. 2)/∂(s_r, s_l),
-    Q = diag(q(s_r), q(s_l)), q(s) = σ_slip² |s| + σ_scale² s² + (mm per tick)²/6."""
+    about the mid-increment heading (cos, sin = cm, sm): P ← F P Fᵀ + G Q Gᵀ,
+    F = ∂(eq. 2)/∂(x, y, θ), G = ∂(eq. 2)/∂(s_r, s_l), Q = diag(q(s_r), q(s_l)),
+    q(s) = σ_slip² |s| + σ_scale² s² + (mm per tick)²/6."""
     w_t = rpar[R_TRACK]
     ds = 0.5 * (s_r + s_l)
-    tm = th + 0.5 * (s_r - s_l) / w_t
-    cm = math.cos(tm)
-    sm = math.sin(tm)
     a = -ds * sm
     b = ds * cm
     q_r = rpar[R_Q_SLIP] * abs(s_r) + rpar[R_Q_SCALE] * s_r * s_r + rpar[R_Q_TICK]
@@ -559,7 +563,7 @@ def ekf_update(fs, lane, zx, zy, zth, rxy, rth):
 
 
 @numba.njit(inline="always")
-def init_real(fs, lane, key, rpar, noise):
+def init_real(fs, ints, lane, key, rpar, noise):
     """A new run's realism state: the estimate at the true start pose (the robot knows where it
     starts), encoders at 0, the motors at rest, no command in the FIFO, covariance 0, and the
     run's wheel scale errors (normal, σ = R_SCALE_SIGMA) drawn from its key."""
@@ -574,6 +578,8 @@ def init_real(fs, lane, key, rpar, noise):
         fs[lane, j] = 0.0
     fs[lane, SC_R] = 1.0
     fs[lane, SC_L] = 1.0
+    ints[lane, CNT] = 0
+    ints[lane, SLOT] = 0
     if noise and rpar[R_SCALE_SIGMA] > 0.0:
         e_r, e_l = normal_pair(draw(key, 0, STREAM_SCALE), draw(key, 0, STREAM_SCALE + 1))
         fs[lane, SC_R] = 1.0 + rpar[R_SCALE_SIGMA] * e_r

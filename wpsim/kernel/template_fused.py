@@ -90,9 +90,11 @@ from wpsim.kernel.stages import (
     X,
     Y,
     accumulate,
+    cos_sinc,
     finish,
     posture_update,
     renormalise,
+    rotate,
     select_waypoint,
     soft_limits,
     tracking_error,
@@ -631,6 +633,8 @@ def _tick_real(
     ticks_per_rad = rpar[rl.R_TICKS_PER_RAD]
     tick_rad = rpar[rl.R_TICK_RAD]
     slip = rpar[rl.R_SLIP]
+    odo_ncos = int(rpar[rl.R_ODO_NCOS])
+    odo_nsinc = int(rpar[rl.R_ODO_NSINC])
     radius = rpar[rl.R_RADIUS]
     track = rpar[rl.R_TRACK]
     rxy = rpar[rl.R_FIX_XY] * rpar[rl.R_FIX_XY]
@@ -644,8 +648,8 @@ def _tick_real(
             continue
         step = ints[lane, STEP]
         if step == 0:
-            rl.init_real(fs, lane, keys[ints[lane, RUN]], rpar, NOISE)
-        if step % every != 0:
+            rl.init_real(fs, ints, lane, keys[ints[lane, RUN]], rpar, NOISE)
+        if ints[lane, rl.CNT] != 0:  # a countdown: an integer division costs ~40 cycles
             continue
         if ODO:
             if step > 0:
@@ -660,27 +664,28 @@ def _tick_real(
                 s_l = (q_l - fs[lane, rl.LAST_L]) * radius
                 fs[lane, rl.LAST_R] = q_r
                 fs[lane, rl.LAST_L] = q_l
-                th_h = fs[lane, rl.THH]
+                # eq. 2 over the period (the chosen integrator), its turn by Taylor or libm
+                ch = fs[lane, rl.CH]
+                sh = fs[lane, rl.SH]
+                d_th = (s_r - s_l) / track
+                half = 0.5 * d_th
+                ca, sc = cos_sinc(half, odo_ncos, odo_nsinc)
+                cm, sm = rotate(ch, sh, ca, sc * half)  # mid-period heading
+                ds = 0.5 * (s_r + s_l)
                 if FIXES:
-                    rl.ekf_predict(fs, lane, th_h, s_r, s_l, rpar)
-                xh, yh, th_h, ch, sh = posture_update(
-                    fs[lane, rl.XH],
-                    fs[lane, rl.YH],
-                    th_h,
-                    fs[lane, rl.CH],
-                    fs[lane, rl.SH],
-                    0.5 * (s_r + s_l),
-                    (s_r - s_l) / track,
-                    1.0,
-                    0.5,
-                    EXACT,
-                    0,
-                    0,
-                )
+                    rl.ekf_predict(fs, lane, cm, sm, s_r, s_l, rpar)
+                if EXACT:  # the chord ds sinc(Δθ/2) along the mid-period heading
+                    u = ds * sc
+                    fs[lane, rl.XH] += cm * u
+                    fs[lane, rl.YH] += sm * u
+                    ch, sh = rotate(cm, sm, ca, sc * half)
+                else:  # forward Euler: along the heading at the period's start
+                    fs[lane, rl.XH] += ch * ds
+                    fs[lane, rl.YH] += sh * ds
+                    ca2, sc2 = cos_sinc(d_th, odo_ncos, odo_nsinc)
+                    ch, sh = rotate(ch, sh, ca2, sc2 * d_th)
                 ch, sh = renormalise(ch, sh)
-                fs[lane, rl.XH] = xh
-                fs[lane, rl.YH] = yh
-                fs[lane, rl.THH] = th_h
+                fs[lane, rl.THH] += d_th
                 fs[lane, rl.CH] = ch
                 fs[lane, rl.SH] = sh
                 # fixes arrive every 1/fix_rate s; the latest is fused at this update
@@ -750,7 +755,7 @@ def _tick_real(
             n_dead += 1
             continue
         step = ints[lane, STEP]
-        if step % every == 0:
+        if ints[lane, rl.CNT] == 0:
             v_cmd = fs[lane, rl.V_LAW]
             w_cmd = fs[lane, rl.W_LAW]
             if not (math.isfinite(v_cmd) and math.isfinite(w_cmd)):
@@ -764,11 +769,13 @@ def _tick_real(
             fs[lane, rl.WC_L] = wl_c
             fs[lane, rl.SAT_H] = 1.0 if (v_c != v_cmd or w_c != w_cmd or clipped) else 0.0
             if lat > 0:  # the command of L updates ago reaches the motors (0 before the first)
-                slot = rl.FIFO + 2 * ((step // every) % lat)
+                j = ints[lane, rl.SLOT]
+                slot = rl.FIFO + 2 * j
                 fs[lane, rl.U_R] = fs[lane, slot]
                 fs[lane, rl.U_L] = fs[lane, slot + 1]
                 fs[lane, slot] = wr_c
                 fs[lane, slot + 1] = wl_c
+                ints[lane, rl.SLOT] = j + 1 if j + 1 < lat else 0
             else:
                 fs[lane, rl.U_R] = wr_c
                 fs[lane, rl.U_L] = wl_c
@@ -844,20 +851,11 @@ def _tick_real(
             e_r = a_r * fs[lane, rl.SC_R]
             e_l = a_l * fs[lane, rl.SC_L]
             if NOISE and slip > 0.0:
-                key = keys[ints[lane, RUN]]
-                # slip: σ √|s| mm on a travel of s mm, as wheel angle (÷ radius)
-                e_r += (
-                    slip
-                    * math.sqrt(abs(a_r) * radius)
-                    / radius
-                    * rl.triangular(rl.draw(key, step, rl.STREAM_SLIP_R))
-                )
-                e_l += (
-                    slip
-                    * math.sqrt(abs(a_l) * radius)
-                    / radius
-                    * rl.triangular(rl.draw(key, step, rl.STREAM_SLIP_L))
-                )
+                # slip: σ √|s| mm on a travel of s mm = a r, as wheel angle: σ √|a| / √r rad;
+                # one 64-bit draw per step, a uniform value per wheel
+                n_r, n_l = rl.uniform_pair(rl.draw(keys[ints[lane, RUN]], step, rl.STREAM_SLIP))
+                e_r += slip * math.sqrt(abs(a_r)) * n_r
+                e_l += slip * math.sqrt(abs(a_l)) * n_l
             fs[lane, rl.ENC_R] += e_r
             fs[lane, rl.ENC_L] += e_l
         step += 1
@@ -869,6 +867,8 @@ def _tick_real(
         fs[lane, C] = c
         fs[lane, S] = s
         ints[lane, STEP] = step
+        cnt = ints[lane, rl.CNT] + 1
+        ints[lane, rl.CNT] = 0 if cnt == every else cnt
     ctl[CTL_TRACE_N] = tr_n
     ctl[CTL_DONE_N] = done_n
     return n_dead
