@@ -56,9 +56,7 @@ def bench_robot_model(benchmark, turn_135, ideal_ns, model):
     benchmark.group = "robot model"
     n = min(N, UNTIMED_N) if benchmark.disabled else N
     _simulate(turn_135, model, 1)  # compile (or load) outside the timing
-    result = benchmark.pedantic(
-        _simulate, args=(turn_135, model, n), rounds=ROUNDS, iterations=1
-    )
+    result = benchmark.pedantic(_simulate, args=(turn_135, model, n), rounds=ROUNDS, iterations=1)
     run = result.run
     # a fast wrong answer fails: every robot arrives; under the ideal model all N identical
     # robots agree, under the realistic one each robot's noise is its own (robot 7 of the batch
@@ -68,9 +66,7 @@ def bench_robot_model(benchmark, turn_135, ideal_ns, model):
         assert np.unique(run.mean_cross_track).size == 1
     else:
         assert result.robot_model == REALISTIC
-        alone = sim.simulate(
-            turn_135, controllers.get("new"), robot_model=model, noise_ids=[7]
-        ).run
+        alone = sim.simulate(turn_135, controllers.get("new"), robot_model=model, noise_ids=[7]).run
         assert run.mean_cross_track[7] == alone.mean_cross_track[0]
         assert np.unique(run.mean_cross_track).size > n // 2
     if benchmark.stats is None:

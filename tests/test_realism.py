@@ -75,7 +75,7 @@ def test_presets() -> None:
     ],
 )
 def test_bad_values_are_one_line_errors(changes: dict[str, object], message: str) -> None:
-    with pytest.raises(ValueError, match=".") as exc:
+    with pytest.raises(ValueError, match=r".") as exc:
         IDEAL.replace(**changes)
     assert message in _one_line(exc)
 
@@ -90,7 +90,7 @@ def test_bad_values_are_one_line_errors(changes: dict[str, object], message: str
 )
 def test_timing_errors_before_any_work(changes: dict[str, object], dt: float, message: str) -> None:
     realism = IDEAL.replace(**changes)
-    with pytest.raises(ValueError, match=".") as exc:
+    with pytest.raises(ValueError, match=r".") as exc:
         realism.timing(dt)
     assert message in _one_line(exc)
     # simulate raises the same before it compiles or steps anything
@@ -456,6 +456,6 @@ def test_sweep_errors() -> None:
         ),
         ({"robot-models": ["realistic"], "realism": {"tau": 1}}, "unknown robot-model parameter"),
     ):
-        with pytest.raises(ValueError, match=".") as exc:
+        with pytest.raises(ValueError, match=r".") as exc:
             SweepConfig.from_mapping({**base, **extra})
         assert message in _one_line(exc), extra

@@ -486,12 +486,14 @@ def pooled_quantile(legs: Legs, leg_group: np.ndarray, n_groups: int, q: float) 
 
 
 def turn_table(runs: pl.DataFrame, legs: Legs, *, bin_width: float = BIN_WIDTH) -> pl.DataFrame:
-    """Per controller, gain set, robot model and turn bin (module docstring for the definitions), from the
-    runs table and the logs' per-leg statistics alone (:meth:`wpsim.logs.Log.legs`; with
-    several logs, :attr:`Sources.legs`, whose ``source`` matches the runs').
+    """Per controller, gain set, robot model and turn bin (module docstring for the
+    definitions), from the runs table and the logs' per-leg statistics alone
+    (:meth:`wpsim.logs.Log.legs`; with several logs, :attr:`Sources.legs`, whose ``source``
+    matches the runs').
 
     Columns: ``controller``, ``gain_set``, ``robot_model`` (:mod:`wpsim.realism`; left out
-    when every run is of the ideal model, as in every log before issue 13); ``turn_lo``, ``turn_hi`` (deg); ``n_runs``,
+    when every run is of the ideal model, as in every log before issue 13); ``turn_lo``,
+    ``turn_hi`` (deg); ``n_runs``,
     ``n_segments``, ``n_samples``; ``mean_cross_track`` (mm, eq. 12 per segment),
     ``mean_velocity_error`` (mm/s, eq. 13 per segment) and ``angular_effort`` (rad/s, Σ|Δω| per
     segment), each with ``_ci_low``/``_ci_high``;

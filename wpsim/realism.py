@@ -392,7 +392,9 @@ def model(preset: str = "ideal", **overrides: object) -> Realism:
     known = {f.name for f in dataclasses.fields(Realism)}
     for key in overrides:
         if key not in known:
-            raise ValueError(f"unknown realism parameter {key!r}; choose {', '.join(sorted(known))}")
+            raise ValueError(
+                f"unknown realism parameter {key!r}; choose {', '.join(sorted(known))}"
+            )
     return dataclasses.replace(PRESETS[preset], **overrides)  # type: ignore[arg-type]
 
 

@@ -558,9 +558,7 @@ class SweepConfig:
             if name == "ideal":
                 out.append(IDEAL)
             else:
-                out.append(
-                    realism_model(name, **dict(self.realism), noise_seed=self.noise_seed)
-                )
+                out.append(realism_model(name, **dict(self.realism), noise_seed=self.noise_seed))
         return tuple(out)
 
     def _check_models(self) -> None:

@@ -186,13 +186,17 @@ def run(args: argparse.Namespace) -> int:
             "compile_seconds": result.compile_seconds,
             "compiled_from_cache": result.compiled_from_cache,
         }
-        record["units"] = {name: unit for name, (_, unit) in METRIC_COLUMNS.items()} | {
-            "path.length": "mm",
-            "settings.dt": "s",
-            "settings.tolerance": "mm",
-            "settings.t_max": "s",
-            "kernel.compile_seconds": "s",
-        } | {f"robot_model.{p.name}": p.unit for p in PARAMETERS if p.unit}
+        record["units"] = (
+            {name: unit for name, (_, unit) in METRIC_COLUMNS.items()}
+            | {
+                "path.length": "mm",
+                "settings.dt": "s",
+                "settings.tolerance": "mm",
+                "settings.t_max": "s",
+                "kernel.compile_seconds": "s",
+            }
+            | {f"robot_model.{p.name}": p.unit for p in PARAMETERS if p.unit}
+        )
         print(json.dumps(record, allow_nan=False))
         return 0
 

@@ -497,9 +497,7 @@ def _dummy_runs() -> Runs:
 
     batch = PathBatch.from_polylines([Polyline(np.array([[0.0, 0.0], [1.0, 0.0]]))])
     z, zi = np.zeros(0), np.zeros(0, np.int64)
-    return Runs(
-        batch, zi, z, z, z, z, z, zi, np.zeros((0, 1)), np.zeros(st.N_PAR), 0, 0.0
-    )
+    return Runs(batch, zi, z, z, z, z, z, zi, np.zeros((0, 1)), np.zeros(st.N_PAR), 0, 0.0)
 
 
 def warm_fused(module: object) -> None:

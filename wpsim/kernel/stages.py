@@ -465,17 +465,13 @@ def normal_pair(z1, z2):
 @numba.njit(inline="always")
 def actuator(u, w, deadband, lag, dw_max):
     """One wheel's motor over one step (rad/s): a deadband (|u| < deadband gives 0), the exact
-    first-order lag for a target u held over dt (ω + (ω_prev − u) e^{−dt/τ}; lag = e^{−dt/τ}, 0
-    for no lag gives u exactly), then the acceleration limit |Δω| ≤ dw_max = a_max dt."""
-    if abs(u) < deadband:
-        u = 0.0
+    first-order lag for a target u held over dt (u + (ω_prev − u) e^{−dt/τ}; lag = e^{−dt/τ}, 0
+    for no lag gives u exactly), then the acceleration limit: ω clipped to
+    [ω_prev − dw_max, ω_prev + dw_max], dw_max = a_max dt (so |Δω| ≤ dw_max to rounding)."""
+    u = 0.0 if abs(u) < deadband else u
     target = u + (w - u) * lag
-    d = target - w
-    if d > dw_max:
-        return w + dw_max
-    if d < -dw_max:
-        return w - dw_max
-    return target
+    # branchless (min/max): the law's chattering makes the limit's branches unpredictable
+    return min(max(target, w - dw_max), w + dw_max)
 
 
 @numba.njit(inline="always")
