@@ -45,7 +45,9 @@ What each part does, in the order of the paper's Fig. 4 (the kernel's stages,
   thread and is not used). The per-step slip noise is uniform (one 64-bit draw per step gives
   both wheels' values, scaled to the σ above): its sum over the hundreds of steps of a leg is
   normal to within the central limit theorem, and it costs a multiply-and-shift hash instead of
-  a logarithm, a square root and a sine. Scale errors and fix noise are normal (Box–Muller).
+  a logarithm, a square root and a sine. Scale errors are normal (Box–Muller, once per
+  run); fix noise is the Irwin–Hall sum of four uniforms (one draw per coordinate, unit
+  variance, bounded at ±2√3 σ: a tracking system's error has no far tail either).
 
 Metrics are always computed on the true pose (:mod:`wpsim.metrics`), and a run ends when the
 robot *believes* it has arrived (the selector on the estimate) or at the time limit.

@@ -453,6 +453,17 @@ def uniform_pair(z):
 
 
 @numba.njit(inline="always")
+def irwin_hall(z):
+    """An approximately standard normal value from one 64-bit draw: the sum of its four 16-bit
+    uniforms, centred and scaled to variance 1 (Irwin–Hall of order 4: bounded at ±2√3, its
+    kurtosis 2.4 against 3). One hash instead of Box–Muller's logarithm, root and sine."""
+    m = _U(0xFFFF)
+    a = np.int64(z & m) + np.int64((z >> _U(16)) & m)
+    b = np.int64((z >> _U(32)) & m) + np.int64(z >> _U(48))
+    return (float(a + b) * (1.0 / 65536.0) - 2.0) * 1.7320508075688772
+
+
+@numba.njit(inline="always")
 def normal_pair(z1, z2):
     """Two standard normal values by Box–Muller from two 64-bit draws."""
     u1 = (float(np.int64(z1 >> _U(11))) + 1.0) * _TWO_M53  # (0, 1]
@@ -546,10 +557,16 @@ def ekf_update(fs, lane, zx, zy, zth, rxy, rth):
     nt = wrap(zth - fs[lane, THH])
     fs[lane, XH] += k00 * nx + k01 * ny + k02 * nt
     fs[lane, YH] += k10 * nx + k11 * ny + k12 * nt
-    th = fs[lane, THH] + k20 * nx + k21 * ny + k22 * nt
-    fs[lane, THH] = th
-    fs[lane, CH] = math.cos(th)
-    fs[lane, SH] = math.sin(th)
+    d_th = k20 * nx + k21 * ny + k22 * nt
+    fs[lane, THH] += d_th
+    if abs(d_th) <= 0.5:  # rotate (cos, sin) by the correction: Taylor, exact to 1e-17 here
+        ca, sc = cos_sinc(d_th, 8, 8)
+        c, s = rotate(fs[lane, CH], fs[lane, SH], ca, sc * d_th)
+        fs[lane, CH] = c
+        fs[lane, SH] = s
+    else:
+        fs[lane, CH] = math.cos(fs[lane, THH])
+        fs[lane, SH] = math.sin(fs[lane, THH])
     fs[lane, P00] = p00 - (k00 * p00 + k01 * p01 + k02 * p02)
     fs[lane, P01] = p01 - (k00 * p01 + k01 * p11 + k02 * p12)
     fs[lane, P02] = p02 - (k00 * p02 + k01 * p12 + k02 * p22)

@@ -684,7 +684,9 @@ def _tick_real(
                     fs[lane, rl.YH] += sh * ds
                     ca2, sc2 = cos_sinc(d_th, odo_ncos, odo_nsinc)
                     ch, sh = rotate(ch, sh, ca2, sc2 * d_th)
-                ch, sh = renormalise(ch, sh)
+                norm = 1.0 / math.sqrt(ch * ch + sh * sh)  # (libm's hypot is slower)
+                ch *= norm
+                sh *= norm
                 fs[lane, rl.THH] += d_th
                 fs[lane, rl.CH] = ch
                 fs[lane, rl.SH] = sh
@@ -693,13 +695,9 @@ def _tick_real(
                 if FIXES and n_fix > fs[lane, rl.FIX_N]:
                     fs[lane, rl.FIX_N] = n_fix
                     key = keys[ints[lane, RUN]]
-                    n1, n2 = rl.normal_pair(
-                        rl.draw(key, step, rl.STREAM_FIX_A), rl.draw(key, step, rl.STREAM_FIX_B)
-                    )
-                    n3, _ = rl.normal_pair(
-                        rl.draw(key, step, rl.STREAM_FIX_C),
-                        rl.draw(key, step, rl.STREAM_FIX_C + 1),
-                    )
+                    n1 = rl.irwin_hall(rl.draw(key, step, rl.STREAM_FIX_A))
+                    n2 = rl.irwin_hall(rl.draw(key, step, rl.STREAM_FIX_B))
+                    n3 = rl.irwin_hall(rl.draw(key, step, rl.STREAM_FIX_C))
                     rl.ekf_update(
                         fs,
                         lane,
