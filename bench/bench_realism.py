@@ -8,8 +8,8 @@ gains, dt = 10 ms).
 ``ratio_to_ideal``. Target (issue 13): ratio ≤ 2.
 
 The realistic preset runs every stage: the latency FIFO and the zero-order hold, both wheels'
-actuators, two counter-based noise draws per step (slip), the encoders, odometry (eq. 2) and an
-EKF prediction at every control update, and an EKF update at every pose fix.
+actuators, one counter-based noise draw per step (both wheels' slip), the encoders, odometry
+(eq. 2) and an EKF prediction at every control update, and an EKF update at every pose fix.
 """
 
 from __future__ import annotations
