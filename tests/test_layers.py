@@ -25,6 +25,7 @@ LAYERS: dict[str, int] = {
     "wpsim._types": 0,
     "wpsim.defaults": 0,
     "wpsim.robot": 0,
+    "wpsim.realism": 0,
     "wpsim.errors": 0,
     "wpsim.paths": 0,
     "wpsim.sim": 0,
