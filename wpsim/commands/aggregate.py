@@ -255,12 +255,14 @@ def run(args: argparse.Namespace) -> int:
     turns = analysis.turn_table(src.runs, src.legs, bin_width=args.bin_width, safety=True)
     scen = analysis.scenario_table(src.runs, safety=True)
     # the tables of before the safety metrics, and the safety columns in files of their own
-    turn_keys = ["controller", "gain_set", "turn_lo", "turn_hi", "n_runs"]
-    scen_keys = ["controller", "gain_set", "scenario", "n_runs"]
+    # (with a robot_model column after gain_set when some run is not of the ideal model)
+    model = ["robot_model"] if "robot_model" in turns.columns else []
+    turn_keys = ["controller", "gain_set", *model, "turn_lo", "turn_hi", "n_runs"]
+    scen_keys = ["controller", "gain_set", *model, "scenario", "n_runs"]
     turn_safety = turns.select(*turn_keys, *analysis.TURN_SAFETY_COLUMNS)
     scen_safety = scen.select(*scen_keys, *analysis.SCENARIO_SAFETY_COLUMNS)
-    turns = turns.select(analysis.TURN_COLUMNS)
-    scen = scen.select(analysis.SCENARIO_COLUMNS)
+    turns = turns.drop(analysis.TURN_SAFETY_COLUMNS)
+    scen = scen.drop(analysis.SCENARIO_SAFETY_COLUMNS)
     stem = _stem(args.files[0]) if len(args.files) == 1 else "aggregate"
     first = _sweep_dir(args.files[0]) or args.files[0]
     out_dir = args.out if args.out is not None else os.path.dirname(first) or "."

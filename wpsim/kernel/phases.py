@@ -36,8 +36,6 @@ from wpsim.kernel.stages import (
     CTL_Q_NEXT,
     CTL_TRACE_N,
     LAST,
-    N_FLOAT,
-    N_INT,
     NLIM,
     P_A_V,
     P_A_W,
@@ -47,6 +45,8 @@ from wpsim.kernel.stages import (
     P_DT,
     P_EXACT,
     P_HALF_DT,
+    P_N_COS,
+    P_N_SINC,
     P_SAFETY,
     P_TOL2,
     P_V_MAX,
@@ -229,9 +229,9 @@ def compact(fs, ints, mem, glane, dead, ctl, n_dead):
         if dead[lane]:
             continue
         if keep != lane:
-            for j in range(N_FLOAT):
+            for j in range(fs.shape[1]):  # N_FLOAT, or more with the realism fields
                 fs[keep, j] = fs[lane, j]
-            for j in range(N_INT):
+            for j in range(ints.shape[1]):  # N_INT, or more with the realism fields
                 ints[keep, j] = ints[lane, j]
             for j in range(mem.shape[1]):
                 mem[keep, j] = mem[lane, j]
@@ -321,7 +321,6 @@ def after(
     seg_sin,
     count,
     par,
-    coefs,
     out_f,
     out_i,
     done,
@@ -357,6 +356,8 @@ def after(
     exact = par[P_EXACT] != 0.0
     corridor = par[P_CORRIDOR]
     with_safety = par[P_SAFETY] != 0.0
+    n_cos = int(par[P_N_COS])
+    n_sinc = int(par[P_N_SINC])
     tracing = tr_f.shape[1] > 0
     tr_n = ctl[CTL_TRACE_N]
     done_n = ctl[CTL_DONE_N]
@@ -406,7 +407,7 @@ def after(
             continue
         # 7. posture update (eq. 2)
         x, y, th, c, s = posture_update(
-            x, y, fs[lane, TH], fs[lane, C], fs[lane, S], v, w, dt, half_dt, exact, coefs
+            x, y, fs[lane, TH], fs[lane, C], fs[lane, S], v, w, dt, half_dt, exact, n_cos, n_sinc
         )
         step += 1
         if step % RENORM_EVERY == 0:
