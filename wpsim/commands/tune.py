@@ -18,6 +18,7 @@ Examples::
     wpsim tune my-tuning.toml --seed 3      # a tuning file, one key overridden by a flag
     wpsim tune --preset paper               # the paper's optimiser: MOPSO, 100 x 50
     wpsim tune --compare --compare-algorithms --seeds 0-9   # MOPSO, OMOPSO, SMPSO, random
+    wpsim tune --controller new --robot-model realistic --noise-replicates 4
 
 Minimises eq. 12 (mean cross-track error, mm) and eq. 13 (mean velocity error, mm/s) over the
 gain box (default: the controller's ``gain_bounds``, Table I), by default on the paper's 3π/4
@@ -56,6 +57,7 @@ import sys
 from wpsim.cli import UsageError
 from wpsim.commands import _common
 from wpsim.progress import Progress
+from wpsim.realism import PRESETS as REALISM_PRESETS
 from wpsim.tune.compare import (
     DEFAULT_SEEDS,
     DEFAULT_VARIANTS,
@@ -255,6 +257,30 @@ def _add_optimiser_options(opt: argparse._ArgumentGroup) -> None:
         "take the chattering noise out of eq. 12/13 (default 1)",
     )
     opt.add_argument(
+        "--robot-model",
+        choices=sorted(REALISM_PRESETS),
+        default=None,
+        help="robot model the gains are tuned (and A re-measured) under (wpsim.realism; "
+        "default ideal, the paper's): realistic adds actuator limits, control period, latency "
+        "and odometry with noise",
+    )
+    opt.add_argument(
+        "--noise-replicates",
+        type=_int_at_least(1),
+        default=None,
+        metavar="M",
+        help="runs per training path and start heading with different noise, averaged in "
+        "every evaluation (noise id (q*R + r)*M + m: the same for every candidate; default 1; "
+        "needs a robot model with noise)",
+    )
+    opt.add_argument(
+        "--noise-seed",
+        type=_int_at_least(0),
+        default=None,
+        metavar="S",
+        help="seed of the robot model's noise (default 0)",
+    )
+    opt.add_argument(
         "--validation-replicates",
         type=_int_at_least(1),
         default=None,
@@ -420,6 +446,7 @@ _FIELD_KEYS = {
     "archive_size": "archive",
     "replicates": "replicates",
     "validation_replicates": "validation-replicates",
+    "noise_replicates": "noise-replicates",
 }
 
 

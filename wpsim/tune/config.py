@@ -7,7 +7,10 @@ A tuning file is TOML whose keys are the long flags of ``wpsim tune`` without th
 ``validation-replicates``, ``allow-timeouts``, ``normalisation``; the training and test paths
 (at most one of ``scenario``, ``sweep``, ``waypoints``; ``turn-deg``, ``leg``, ``n-paths``,
 ``test-paths``, ``path-seed``, ``spec``, ``n-waypoints``, ``segment-length``, ``turn-range``);
-the simulation settings ``dt``, ``tolerance``, ``t-max``, ``integrator``, ``robot``; ``out`` (the
+the simulation settings ``dt``, ``tolerance``, ``t-max``, ``integrator``, ``robot``; the robot
+model ``robot-model`` (``ideal`` or ``realistic``, :mod:`wpsim.realism`), ``noise-replicates``
+(runs per training path with different noise, averaged in every evaluation) and ``noise-seed``;
+``out`` (the
 output directory) and ``allow-large``. File names are relative to the working directory. A file
 describes one tuning; the command line's ``--compare`` and ``--seeds`` repeat it for both paper
 controllers or for several seeds, and ``--json``, ``--rows``, ``--no-log``, ``--progress`` only
@@ -35,6 +38,9 @@ from wpsim import paths as _paths
 from wpsim._types import F64
 from wpsim.controllers import Controller, get
 from wpsim.paths import Polyline
+from wpsim.realism import IDEAL, Realism
+from wpsim.realism import PRESETS as REALISM_PRESETS
+from wpsim.realism import model as realism_model
 from wpsim.robot import PAPER, PRESETS, Robot
 from wpsim.sim import INTEGRATORS, SimSettings
 from wpsim.sweep import RANDOM_SPECS, SweepConfig, random_spec
@@ -160,6 +166,11 @@ class TuneConfig:
         settings: dt (s), tolerance (mm), integrator, and t_max (s; None for
             :func:`tune_t_max`).
         replicates: R, start-heading replicates averaged in every evaluation (chattering).
+        robot_model: the robot model the gains are tuned under (:mod:`wpsim.realism`; its
+            ``noise_seed`` seeds the noise); A and the default gains are re-measured under it.
+        noise_replicates: M, runs per (path, start heading) with different noise ids, averaged
+            in every evaluation (:class:`wpsim.tune.objective.TuningObjective`); > 1 only for a
+            model with noise.
         validation_replicates: replicates used to re-measure A and the reference gains.
         require_arrival: NaN objectives for gains any of whose runs does not arrive.
         normalisation: how point A is chosen (:mod:`wpsim.tune.select`).
@@ -186,6 +197,8 @@ class TuneConfig:
     validation_replicates: int = DEFAULT_VALIDATION_REPLICATES
     require_arrival: bool = True
     normalisation: str = "minmax"
+    robot_model: Realism = IDEAL
+    noise_replicates: int = 1
     out: str = DEFAULT_OUT
     allow_large: bool = False
 
@@ -206,6 +219,17 @@ class TuneConfig:
         _check_int("archive_size", self.archive_size, 1)
         _check_int("replicates", self.replicates, 1)
         _check_int("validation_replicates", self.validation_replicates, 1)
+        _check_int("noise_replicates", self.noise_replicates, 1)
+        if not isinstance(self.robot_model, Realism):
+            raise ValueError(
+                f"robot_model must be a wpsim.realism.Realism, got {type(self.robot_model).__name__}"
+            )
+        if self.noise_replicates > 1 and not self.robot_model.has_noise:
+            raise ValueError(
+                f"noise_replicates {self.noise_replicates} needs a robot model with noise "
+                f"(e.g. --robot-model realistic); the {self.robot_model.label} model draws none"
+            )
+        self.robot_model.timing(self.settings.dt)
         if self.algorithm not in ALGORITHMS:
             raise ValueError(
                 f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
@@ -218,6 +242,14 @@ class TuneConfig:
         if not self.paths:
             raise ValueError("the training set needs at least one polyline")
         controller = get(self.controller)
+        if not self.robot_model.is_ideal:
+            from wpsim.controllers import compiled_law
+
+            if compiled_law(controller) is None:
+                raise ValueError(
+                    f"robot model {self.robot_model.label}: controller {controller.name!r} has "
+                    "no compiled law (only the fused kernel simulates other robot models)"
+                )
         names = tuple(controller.gain_names)
         bounds = controller.gain_bounds if self.bounds is None else self.bounds
         if len(bounds) != len(names):
@@ -248,8 +280,8 @@ class TuneConfig:
             evaluations=self.evaluations,
             n_particles=self.n_particles,
             n_gains=len(get(self.controller).gain_names),
-            replicates=self.replicates,
-            validation_replicates=self.validation_replicates,
+            replicates=self.replicates * self.noise_replicates,
+            validation_replicates=self.validation_replicates * self.noise_replicates,
             n_train=len(self.paths),
             n_test=len(self.test_paths),
             longest=max(p.length for p in self.paths),
@@ -259,8 +291,10 @@ class TuneConfig:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able description (polylines as waypoint lists, mm)."""
-        return {
+        """JSON-able description (polylines as waypoint lists, mm). The robot model and the
+        noise replicates are in it when they are not the ideal model's single run (so an ideal
+        tuning's record is what it always was)."""
+        out = {
             "controller": self.controller,
             "evaluations": self.evaluations,
             "seed": self.seed,
@@ -278,6 +312,14 @@ class TuneConfig:
             "require_arrival": self.require_arrival,
             "normalisation": self.normalisation,
         }
+        if not self.robot_model.is_ideal or self.noise_replicates > 1:
+            model = {"name": self.robot_model.label, **self.robot_model.to_dict()}
+            out["robot_model"] = {
+                k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in model.items()
+            }
+            out["noise_replicates"] = self.noise_replicates
+        return out
 
 
 def _path_dict(p: Polyline) -> dict[str, Any]:
@@ -367,6 +409,9 @@ class TuneKeys:
     t_max: float | None = None
     integrator: str | None = None
     robot: str | None = None
+    robot_model: str | None = None
+    noise_replicates: int | None = None
+    noise_seed: int | None = None
     out: str | None = None
     allow_large: bool | None = None
 
@@ -412,6 +457,9 @@ class TuneKeys:
             t_max=t.get("t-max", c.positive),
             integrator=t.get("integrator", c.choice(INTEGRATORS)),
             robot=t.get("robot", c.choice(sorted(PRESETS))),
+            robot_model=t.get("robot-model", c.choice(sorted(REALISM_PRESETS))),
+            noise_replicates=t.get("noise-replicates", _at_least_1),
+            noise_seed=t.get("noise-seed", c.whole),
             out=t.get("out", c.text),
             allow_large=t.get("allow-large", c.boolean),
         )
@@ -487,6 +535,12 @@ class TuneKeys:
             t_max=self.t_max,
             integrator=defaults.INTEGRATOR if self.integrator is None else self.integrator,
         )
+        if self.robot_model in (None, "ideal") and self.noise_seed is not None:
+            raise ValueError("--noise-seed applies only to a robot model with noise (--robot-model)")
+        realism = realism_model(
+            "ideal" if self.robot_model is None else self.robot_model,
+            noise_seed=0 if self.noise_seed is None else self.noise_seed,
+        )
         self._check_size(scenario, spec, settings, robot)
         rng = np.random.default_rng(0 if self.path_seed is None else self.path_seed)
         label, train = self._training_set(scenario, spec, rng)
@@ -517,6 +571,8 @@ class TuneKeys:
             ),
             require_arrival=not self.allow_timeouts,
             normalisation="minmax" if self.normalisation is None else self.normalisation,
+            robot_model=realism,
+            noise_replicates=1 if self.noise_replicates is None else self.noise_replicates,
             out=DEFAULT_OUT if self.out is None else self.out,
             allow_large=bool(self.allow_large),
         )
@@ -548,12 +604,14 @@ class TuneKeys:
             evaluations=5000 if self.evaluations is None else max(self.evaluations, 0),
             n_particles=DEFAULT_PARTICLES if self.particles is None else self.particles,
             n_gains=0,
-            replicates=1 if self.replicates is None else self.replicates,
+            replicates=(1 if self.replicates is None else self.replicates)
+            * (1 if self.noise_replicates is None else self.noise_replicates),
             validation_replicates=(
                 DEFAULT_VALIDATION_REPLICATES
                 if self.validation_replicates is None
                 else self.validation_replicates
-            ),
+            )
+            * (1 if self.noise_replicates is None else self.noise_replicates),
             n_train=n_train,
             n_test=0 if self.test_paths is None else self.test_paths,
             longest=longest,

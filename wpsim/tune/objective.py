@@ -19,7 +19,14 @@ one simulation of the 3π/4 turn per evaluation:
   law's); averaging R replicates takes that noise out of the optimisation (the replicates share
   the batch, so they cost lanes, not steps).
 
-Each objective of a gain vector is the mean over its Q × R runs.
+* M is the number of *noise replicates* (``noise_replicates``), for a robot model with noise
+  (:mod:`wpsim.realism`, e.g. the ``realistic`` preset: odometry slip and scale errors, fix
+  noise): each run of a (path q, heading replicate r) is repeated M times with different noise.
+  Run (q, r, m) draws the noise of id ``(q·R + r)·M + m`` (:meth:`TuningObjective.noise_ids`),
+  the same for every gain vector, batch and swarm: the candidates are compared on common random
+  numbers, and the same seed gives the same front.
+
+Each objective of a gain vector is the mean over its Q × R × M runs.
 
 Infeasible gain sets are not errors. A gain vector gets NaN objectives (which the optimiser
 treats as dominated by every finite one, and counts) when
@@ -44,6 +51,7 @@ from wpsim._types import F64, I64, B
 from wpsim.controllers import Controller
 from wpsim.errors import Pose
 from wpsim.paths import Polyline
+from wpsim.realism import IDEAL, Realism
 from wpsim.robot import PAPER, Robot
 from wpsim.sim import SimSettings, simulate
 
@@ -88,14 +96,14 @@ class Evaluation:
     """Objectives of n gain vectors, and what lies behind them.
 
     Attributes:
-        F: ``(n, 2)`` objectives (:data:`OBJECTIVES`): mean over the Q × R runs of each gain
+        F: ``(n, 2)`` objectives (:data:`OBJECTIVES`): mean over the Q × R × M runs of each gain
             vector of eq. 12 (mm) and eq. 13 (mm/s); NaN for an infeasible gain vector.
-        spread: ``(n, 2)`` standard deviation of the same metrics over the Q × R runs (NaN where
+        spread: ``(n, 2)`` standard deviation of the same metrics over the Q × R × M runs (NaN where
             F is NaN): with one polyline it is the chattering noise of one run.
         arrived_fraction: ``(n,)`` share of the runs that reached the last waypoint.
         diverged: ``(n,)`` bool, the controller returned a non-finite command in some run.
         max_steps: ``(n,)`` int64, the longest of the runs, steps (0 where diverged).
-        runs: Q × R, the number of runs behind each row.
+        runs: Q × R × M, the number of runs behind each row.
     """
 
     F: F64
@@ -139,6 +147,10 @@ class TuningObjective:
             :func:`heading_offsets`); each run starts on its path's first waypoint, facing the
             second, turned by the offset.
         require_arrival: NaN objectives for a gain vector any of whose runs times out.
+        robot_model: the robot model (:mod:`wpsim.realism`; default the paper's, ideal); its
+            ``noise_seed`` seeds every run's noise with the run's noise id.
+        noise_replicates: M >= 1, runs per (path, heading replicate) with different noise ids
+            (more than 1 only with a model that has noise).
     """
 
     controller: Controller
@@ -147,6 +159,8 @@ class TuningObjective:
     settings: SimSettings = field(default_factory=SimSettings)
     offsets: F64 = field(default_factory=lambda: heading_offsets(1))
     require_arrival: bool = True
+    robot_model: Realism = IDEAL
+    noise_replicates: int = 1
 
     def __post_init__(self) -> None:
         from wpsim.controllers import check
@@ -166,6 +180,20 @@ class TuningObjective:
         object.__setattr__(self, "offsets", off)
         if not isinstance(self.settings, SimSettings):
             raise TypeError(f"settings must be a SimSettings, got {type(self.settings).__name__}")
+        if not isinstance(self.robot_model, Realism):
+            raise TypeError(
+                f"robot_model must be a wpsim.realism.Realism, got {type(self.robot_model).__name__}"
+            )
+        m = self.noise_replicates
+        if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:
+            raise ValueError(f"noise_replicates must be a whole number >= 1, got {m!r}")
+        if m > 1 and not self.robot_model.has_noise:
+            raise ValueError(
+                f"noise_replicates = {m} needs a robot model with noise (e.g. realistic); "
+                f"the {self.robot_model.label} model draws none, so its replicates would be equal"
+            )
+        object.__setattr__(self, "noise_replicates", int(m))
+        self.robot_model.timing(self.settings.dt)
 
     @property
     def n_gains(self) -> int:
@@ -174,8 +202,14 @@ class TuningObjective:
 
     @property
     def runs_per_candidate(self) -> int:
-        """Q × R, the simulations behind each gain vector."""
-        return len(self.paths) * int(self.offsets.size)
+        """Q × R × M, the simulations behind each gain vector."""
+        return len(self.paths) * int(self.offsets.size) * self.noise_replicates
+
+    def noise_ids(self) -> I64:
+        """``(Q·R·M,)`` the noise id of each run of one gain vector, in lane order: run
+        (path q, heading replicate r, noise replicate m) has id ``(q·R + r)·M + m``, whatever
+        the gain vector, batch or swarm."""
+        return np.arange(self.runs_per_candidate, dtype=np.int64)
 
     def __call__(self, X: F64) -> F64:
         """``(n, 2)`` objectives of the ``(n, K)`` gain vectors ``X``: :attr:`Evaluation.F`."""
@@ -184,7 +218,8 @@ class TuningObjective:
     def evaluate(self, X: npt.ArrayLike) -> Evaluation:
         """Evaluate the ``(n, K)`` gain vectors ``X`` in one batched simulation.
 
-        Lane ``(i · Q + q) · R + r`` runs gain vector i on path q from start-heading offset r.
+        Lane ``((i · Q + q) · R + r) · M + m`` runs gain vector i on path q from start-heading
+        offset r with noise replicate m (noise id ``(q · R + r) · M + m``).
         """
         G = _as_gains(X, self.n_gains, self.controller.name)
         n = G.shape[0]
@@ -211,16 +246,17 @@ class TuningObjective:
         return Evaluation(F, spread, arrived_fraction, bad, max_steps.astype(np.int64), per)
 
     def _lanes(self, G: F64) -> tuple[F64, I64, Pose]:
-        """Gains ``(n·Q·R, K)``, path index and start poses of the lanes of ``G``."""
+        """Gains ``(n·Q·R·M, K)``, path index and start poses of the lanes of ``G``."""
         n = G.shape[0]
         q = len(self.paths)
         r = int(self.offsets.size)
-        gains = np.repeat(G, q * r, axis=0)
-        path_index = np.tile(np.repeat(np.arange(q, dtype=np.int64), r), n)
+        m = self.noise_replicates
+        gains = np.repeat(G, q * r * m, axis=0)
+        path_index = np.tile(np.repeat(np.arange(q, dtype=np.int64), r * m), n)
         x0 = np.array([p.waypoints[0, 0] for p in self.paths])
         y0 = np.array([p.waypoints[0, 1] for p in self.paths])
         h0 = np.array([p.segment_headings[0] for p in self.paths])
-        heading = h0[path_index] + np.tile(self.offsets, q * n)
+        heading = h0[path_index] + np.tile(np.repeat(self.offsets, m), q * n)
         return gains, path_index, Pose(x0[path_index], y0[path_index], heading)
 
     def _simulate(self, G: F64) -> tuple[F64, F64, B, I64, B]:
@@ -232,6 +268,7 @@ class TuningObjective:
         n = G.shape[0]
         per = self.runs_per_candidate
         gains, path_index, start = self._lanes(G)
+        ideal = self.robot_model.is_ideal
         try:
             res = simulate(
                 list(self.paths),
@@ -241,6 +278,8 @@ class TuningObjective:
                 settings=self.settings,
                 start=start,
                 path_index=path_index,
+                robot_model=None if ideal else self.robot_model,
+                noise_ids=None if ideal else np.tile(self.noise_ids(), n),
             ).run
         except FloatingPointError:
             if n == 1:
@@ -272,6 +311,8 @@ class TuningObjective:
             self.settings,
             self.offsets,
             self.require_arrival,
+            self.robot_model,
+            self.noise_replicates,
         )
 
     def with_offsets(self, offsets: npt.ArrayLike) -> TuningObjective:
@@ -283,4 +324,6 @@ class TuningObjective:
             self.settings,
             np.asarray(offsets),
             self.require_arrival,
+            self.robot_model,
+            self.noise_replicates,
         )

@@ -269,6 +269,9 @@ class TuneResult:
             if self.reference_test is None
             else self.reference_test.to_dict(),
         }
+        if "robot_model" in (record := self.config.to_dict()):
+            out["robot_model"] = record["robot_model"]
+            out["noise_replicates"] = record["noise_replicates"]
         if timings:
             out["timings_s"] = dict(self.timings)
             out["evaluations_per_s"] = self.evaluations_per_s
@@ -297,7 +300,7 @@ class TuneResult:
         lines = [
             f"tuned {self.controller} ({', '.join(self.gain_names)}) on {self.config.scenario} "
             f"({len(self.config.paths)} path(s) x {self.config.replicates} start heading(s) "
-            f"per evaluation); {ALGORITHM_LABELS.get(self.pareto.algorithm, self.pareto.algorithm)}"
+            f"per evaluation{_model_text(self.config)}); {ALGORITHM_LABELS.get(self.pareto.algorithm, self.pareto.algorithm)}"
             f", seed {self.config.seed}, "
             f"{self.pareto.n_evaluations} evaluations = {n_iter} iterations of "
             f"{self.config.n_particles}",
@@ -396,6 +399,16 @@ class TuneResult:
         return rec
 
 
+def _model_text(config: TuneConfig) -> str:
+    """`` x M noise replicate(s), robot model <name>`` for a non-ideal model, else ``""``."""
+    if config.robot_model.is_ideal:
+        return ""
+    return (
+        f" x {config.noise_replicates} noise replicate(s), robot model "
+        f"{config.robot_model.label} (noise seed {config.robot_model.noise_seed})"
+    )
+
+
 def default_stem(controller: str, seed: int) -> str:
     """File stem of a run's outputs: ``tune-<controller>-seed<seed>`` (name made file-safe)."""
     return f"tune-{re.sub(r'[^A-Za-z0-9_.-]+', '_', controller)}-seed{seed}"
@@ -435,6 +448,8 @@ def tune(config: TuneConfig, *, progress: Progress | None = None) -> TuneResult:
         settings,
         heading_offsets(config.replicates),
         config.require_arrival,
+        config.robot_model,
+        config.noise_replicates,
     )
     batches: list[Evaluation] = []
     sim_time = 0.0
@@ -488,6 +503,8 @@ def tune(config: TuneConfig, *, progress: Progress | None = None) -> TuneResult:
         settings,
         heading_offsets(config.validation_replicates),
         require_arrival=False,
+        robot_model=config.robot_model,
+        noise_replicates=config.noise_replicates,
     )
     default = np.array(controller.default_gains, dtype=np.float64)
     pair = np.stack([pareto.X[selected], default])
@@ -544,6 +561,8 @@ def remeasure_front(result: TuneResult, replicates: int | None = None) -> F64:
         result.settings,
         heading_offsets(config.validation_replicates if replicates is None else replicates),
         require_arrival=False,
+        robot_model=config.robot_model,
+        noise_replicates=config.noise_replicates,
     )
     return objective.evaluate(result.front_X).F
 
