@@ -362,3 +362,89 @@ def test_real_parameters() -> None:
     assert extra == st.N_REAL_F + 2
     assert rpar[st.R_DW_MAX] == pytest.approx(0.25)
     assert rpar[st.R_FIX_PER_STEP] == pytest.approx(0.1)
+
+
+# --------------------------------------------------------------------------- sweeps and logs
+
+
+def _sweep(tmp_path: object, **extra: object) -> object:
+    from wpsim.sweep import SweepConfig
+
+    table: dict[str, object] = {
+        "scenarios": ["turn-135", "turn-60"],
+        "controllers": ["new"],
+        "robot-models": ["ideal", "realistic"],
+        "trace": "full",
+        "pose-rate": 0,
+        "batch-size": 3,
+        **extra,
+    }
+    return SweepConfig.from_mapping(table, name="realism")
+
+
+def test_sweep_axis_and_lossless_log(tmp_path: object) -> None:
+    """A sweep over both models: the ideal runs keep their ids, each realistic run equals the
+    same run simulated alone (its noise keyed by its run id, not its batch), the log records
+    the model and its seed, and the trace read back is the simulator's, bit for bit."""
+    from pathlib import Path
+
+    from wpsim.logs import open_log
+    from wpsim.sweep import SweepConfig, run_sweep
+
+    config = _sweep(tmp_path, **{"noise-seed": 4})
+    assert isinstance(config, SweepConfig)
+    runs = config.runs()
+    assert [r.robot_model.label for r in runs] == ["ideal", "ideal", "realistic", "realistic"]
+    assert runs[2].robot_model.noise_seed == 4
+    import tomllib
+
+    again = SweepConfig.from_mapping(tomllib.loads(config.to_toml()), name="realism")
+    assert again == config
+    out = Path(str(tmp_path)) / "realism.mcap"
+    run_sweep(config, out)
+    log = open_log(out)
+    info = log.runs.sort("run")
+    assert info["robot_model"].to_list() == ["ideal", "ideal", "realistic", "realistic"]
+    rec = json.loads(info["robot_json"][2])
+    assert rec["realism"]["noise_seed"] == 4
+    assert rec["realism"]["latency"] == REALISTIC.latency
+    trace = log.trace().collect()
+    for r in runs:
+        alone = simulate(
+            r.polyline,
+            NEW,
+            robot_model=r.robot_model,
+            noise_ids=[r.run],
+            trace=True,
+        )
+        assert alone.trace is not None
+        mine = trace.filter(trace["run"] == r.run).sort("step")
+        assert mine["step"].to_numpy().tolist() == alone.trace.step.tolist()
+        for col, values in alone.trace.columns.items():
+            got = mine[col].to_numpy()
+            assert got.astype(values.dtype).tobytes() == values.tobytes(), (r.run, col)
+        if r.robot_model.is_ideal:
+            assert mine["est_x"].null_count() == len(mine)
+
+
+def test_sweep_errors() -> None:
+    from wpsim.sweep import SweepConfig
+
+    base = {"scenarios": ["turn-135"], "controllers": ["new"]}
+    for extra, message in (
+        ({"robot-models": ["ideal", "real"]}, "unknown robot model 'real'"),
+        ({"robot-models": ["ideal", "ideal"]}, "listed twice"),
+        ({"realism": {"latency": 0.0}}, "applies only to robot models other than ideal"),
+        (
+            {"robot-models": ["realistic"], "realism": {"motor-tau": -1}},
+            "motor_tau must be a finite number >= 0",
+        ),
+        (
+            {"robot-models": ["realistic"], "dt": [0.01, 0.025]},
+            "not a whole multiple of dt = 0.025 s",
+        ),
+        ({"robot-models": ["realistic"], "realism": {"tau": 1}}, "unknown robot-model parameter"),
+    ):
+        with pytest.raises(ValueError, match=".") as exc:
+            SweepConfig.from_mapping({**base, **extra})
+        assert message in _one_line(exc), extra

@@ -100,6 +100,7 @@ class RunSpec:
     heading_offset: float
     gain_set: str = "default"
     tolerance: float = defaults.TOLERANCE
+    robot_model: Realism = IDEAL
 
 
 @dataclass(frozen=True, slots=True)

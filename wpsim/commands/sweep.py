@@ -233,6 +233,29 @@ def _add_simulation_options(sim: argparse._ArgumentGroup) -> None:
         help="robot parameters (default paper: Table II)",
     )
     sim.add_argument(
+        "--robot-models",
+        type=_names,
+        default=None,
+        metavar="NAME[,NAME...]",
+        help="robot models, a sweep axis: ideal (the paper's), realistic (an e-puck-like robot: "
+        "actuators, odometry, timing; docs/realism.md) (default ideal)",
+    )
+    sim.add_argument(
+        "--realism",
+        type=_realism,
+        default=None,
+        metavar="KEY=VALUE[,KEY=VALUE...]",
+        help="robot-model parameters overriding every model but ideal, e.g. "
+        "latency=0,slip-sigma=0.1 (the keys of the sweep file's realism table)",
+    )
+    sim.add_argument(
+        "--noise-seed",
+        type=_common.arg_type(lambda v: configfile.whole(v, 0), "noise-seed"),
+        default=None,
+        metavar="N",
+        help="seed of the robot models' noise (with each run's id; default 0)",
+    )
+    sim.add_argument(
         "--batch-size",
         type=_count,
         default=None,
@@ -246,6 +269,20 @@ def _add_simulation_options(sim: argparse._ArgumentGroup) -> None:
         help="start the sweep even if its estimated cost (robot-steps, log size, memory) passes "
         "the limits of this machine (wpsim.budget)",
     )
+
+
+def _realism(text: str) -> tuple[tuple[str, object], ...]:
+    """``KEY=VALUE,…`` as the realism table of a sweep file."""
+    table: dict[str, object] = {}
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {item!r}")
+        table[key.strip()] = value.strip()
+    try:
+        return configfile.realism_table(table)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def keys_from_args(args: argparse.Namespace) -> SweepKeys:
@@ -287,6 +324,8 @@ def _command_line(args: argparse.Namespace) -> str:
             continue
         if isinstance(value, bool):
             words.append(f"--{key}" if value else f"--no-{key}")
+        elif key == "realism":
+            words += [f"--{key}", ",".join(f"{k.replace('_', '-')}={v}" for k, v in value)]
         elif key == "gains":
             for name, g in value:
                 words += ["--gains", f"{name}=" + ",".join(f"{v:g}" for v in g)]

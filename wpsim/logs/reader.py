@@ -38,6 +38,9 @@ log_start, log_end      Int64           the run's window on the log's time line,
 robot_model            String          ideal (the paper's model), or another model's name
 wheel_diameter, …      Float64         the robot (mm, mm/s, rad/s): what the derived trace
                                        columns are recomputed from
+robot_json             String          every parameter of the robot, and for a model other
+                                       than ideal under "realism" every parameter of
+                                       wpsim.realism.Realism with its noise_seed (JSON)
 
 Trace table (:meth:`Log.trace`, one row per robot per logged step, block by block in logged
 order, within a block by run, then step). Only the *primary* columns are stored (see
@@ -128,6 +131,7 @@ _RUN_INFO_COLUMNS: dict[str, pl.DataType] = {
     "v_ref": pl.Float64(),
     "robot_model": pl.String(),
     **{name: pl.Float64() for name in ROBOT_FIELDS if name not in ("robot_model", "v_ref")},
+    "robot_json": pl.String(),
 }
 #: Runs table columns and dtypes, in table order.
 RUNS_SCHEMA: dict[str, pl.DataType] = {
