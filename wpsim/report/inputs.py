@@ -225,6 +225,9 @@ class Inputs:
         sensitivity: all complete runs of the sensitivity studies of Table III (module
             docstring), with a ``log`` column.
         optimisers: the comparisons of optimisers (:class:`wpsim.tune.compare.AlgorithmComparison`).
+        realism: all complete runs of the robot-model comparisons (sweep logs with a run of a
+            model other than ideal, issue 13), with a ``log`` column; kept out of ``runs`` so
+            that the paper's sections show the ideal model only, each run once.
     """
 
     files: list[InputFile]
@@ -234,6 +237,7 @@ class Inputs:
     notes: list[str] = field(default_factory=list)
     sensitivity: pl.DataFrame | None = None
     optimisers: list[Any] = field(default_factory=list)
+    realism: pl.DataFrame | None = None
 
     def paper_runs(self) -> pl.DataFrame:
         """Runs of the paper's four trajectories (by scenario name)."""
@@ -310,6 +314,7 @@ def load_inputs(
     files: list[InputFile] = []
     sweeps: list[Any] = []
     studies: set[str] = set()
+    models: set[str] = set()
     tunes: list[TuneRun] = []
     optimisers: list[Any] = []
     notes: list[str] = []
@@ -340,6 +345,9 @@ def load_inputs(
             if several_settings(log.runs.filter(pl.col("complete"))):
                 kind += ", a sensitivity study of Table III"
                 studies.add(log.path)
+            elif (log.runs["robot_model"] != "ideal").any():
+                kind += ", a comparison of robot models"
+                models.add(log.path)
             sweeps.append(log)
             if not log.complete:
                 notes.append(log.describe())
@@ -350,11 +358,12 @@ def load_inputs(
         else:
             contents = _describe_tune(tunes[-1])
         files.append(InputFile(path, kind, os.path.getsize(path), sha256(path), contents))
-    runs = _complete_runs([log for log in sweeps if log.path not in studies])
+    runs = _complete_runs([log for log in sweeps if log.path not in studies | models])
     sensitivity = (
         _complete_runs([log for log in sweeps if log.path in studies]) if studies else None
     )
-    return Inputs(files, sweeps, tunes, runs, notes, sensitivity, optimisers)
+    realism = _complete_runs([log for log in sweeps if log.path in models]) if models else None
+    return Inputs(files, sweeps, tunes, runs, notes, sensitivity, optimisers, realism)
 
 
 def _complete_runs(logs: Sequence[Any]) -> pl.DataFrame:
