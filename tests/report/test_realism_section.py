@@ -90,8 +90,10 @@ def test_missing_without_realistic_runs(fixture_logs: dict[str, Path], tmp_path:
 
 
 def test_realism_logs_stay_out_of_the_paper_sections(realism_logs: dict[str, Path]) -> None:
-    inputs = load_inputs([realism_logs["paper"], realism_logs["random"]])
+    inputs = load_inputs([realism_logs["paper"], realism_logs["random"], realism_logs["tune"]])
     assert inputs.runs.height == 0
+    assert inputs.tunes == []  # the realistic tuning is not the paper's (fig. 5, robust)
+    assert [t.controller for t in inputs.realism_tunes] == ["new"]
     assert inputs.realism is not None
     assert set(inputs.realism["robot_model"].unique()) == {"ideal", "realistic"}
 

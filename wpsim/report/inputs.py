@@ -38,6 +38,7 @@ __all__ = [
     "load_inputs",
     "read_tune_run",
     "read_tune_summary",
+    "robot_model_of",
     "sha256",
 ]
 
@@ -228,6 +229,8 @@ class Inputs:
         realism: all complete runs of the robot-model comparisons (sweep logs with a run of a
             model other than ideal, issue 13), with a ``log`` column; kept out of ``runs`` so
             that the paper's sections show the ideal model only, each run once.
+        realism_tunes: the tunings run under a robot model other than ideal (their record
+            names ``robot_model``), kept out of ``tunes`` for the same reason.
     """
 
     files: list[InputFile]
@@ -238,6 +241,7 @@ class Inputs:
     sensitivity: pl.DataFrame | None = None
     optimisers: list[Any] = field(default_factory=list)
     realism: pl.DataFrame | None = None
+    realism_tunes: list[TuneRun] = field(default_factory=list)
 
     def paper_runs(self) -> pl.DataFrame:
         """Runs of the paper's four trajectories (by scenario name)."""
@@ -363,7 +367,19 @@ def load_inputs(
         _complete_runs([log for log in sweeps if log.path in studies]) if studies else None
     )
     realism = _complete_runs([log for log in sweeps if log.path in models]) if models else None
-    return Inputs(files, sweeps, tunes, runs, notes, sensitivity, optimisers, realism)
+    modelled = [t for t in tunes if robot_model_of(t) is not None]
+    tunes = [t for t in tunes if robot_model_of(t) is None]
+    return Inputs(
+        files, sweeps, tunes, runs, notes, sensitivity, optimisers, realism, modelled
+    )
+
+
+def robot_model_of(t: TuneRun) -> dict[str, Any] | None:
+    """The robot model a tuning ran under (its record's ``robot_model``), None for ideal."""
+    for record in (t.summary, t.config):
+        if isinstance(record, dict) and isinstance(record.get("robot_model"), dict):
+            return record["robot_model"]
+    return None
 
 
 def _complete_runs(logs: Sequence[Any]) -> pl.DataFrame:

@@ -32,7 +32,7 @@ import polars as pl
 from wpsim import analysis, mainjob
 from wpsim.paper import check_conclusion, table3
 from wpsim.report.context import Context
-from wpsim.report.inputs import PAPER_SCENARIOS
+from wpsim.report.inputs import PAPER_SCENARIOS, robot_model_of
 from wpsim.report.model import Section, Table
 from wpsim.report.tables import nominal_runs
 from wpsim.report.text import num
@@ -83,19 +83,12 @@ def _command(role: str, controller: str = "new") -> str:
 # --------------------------------------------------------------------------- inputs
 
 
-def _model_record(t: Any) -> dict[str, Any] | None:
-    for record in (t.summary, t.config):
-        if isinstance(record, dict) and isinstance(record.get("robot_model"), dict):
-            return record["robot_model"]
-    return None
-
-
 def realistic_tunings(tunes: Sequence[Any]) -> dict[str, np.ndarray]:
     """Point A's gains (K,) of the last tuning of each controller run under the realistic
     model, by controller."""
     out: dict[str, np.ndarray] = {}
     for t in tunes:
-        record = _model_record(t)
+        record = robot_model_of(t)
         if record is None or record.get("name") != "realistic":
             continue
         a = t.point_a
@@ -138,7 +131,7 @@ def build(ctx: Context) -> Section:
             ),
             command=_command("random"),
         )
-    tuned_real = realistic_tunings(ctx.inputs.tunes)
+    tuned_real = realistic_tunings(ctx.inputs.realism_tunes)
     runs = gain_labels(runs, tuned_real)
     paper = runs.filter(pl.col("scenario").is_in(list(PAPER_SCENARIOS)))
     rand = runs.filter(pl.col("seed").is_not_null())
