@@ -121,7 +121,8 @@ def test_table3_side_by_side_and_the_verdicts(section, realism_logs: dict[str, P
     real = table3(runs.filter(pl.col("robot_model") == "realistic"))
     row = t.rows[0]
     i_ct, r_ct = ideal["mean_cross_track"][0], real["mean_cross_track"][0]
-    assert row[2] == f"{i_ct:.2f}" and row[3] == f"{r_ct:.2f}"
+    assert row[2] == f"{i_ct:.2f}"
+    assert row[3] == f"{r_ct:.2f}"
     assert row[4] == f"{r_ct / i_ct:.2f}×"
 
 

@@ -128,7 +128,8 @@ def test_tuning_file_keys(tmp_path: Path) -> None:
     config = TuneConfig.from_toml(file)
     assert config.robot_model == dataclasses.replace(REALISTIC, noise_seed=5)
     assert config.noise_replicates == 3
-    assert "robot-model" in TuneKeys.keys()
+    keys = TuneKeys.keys()
+    assert "robot-model" in keys
     # An ideal tuning's record has no model keys: it is what it always was.
     assert "robot_model" not in TuneConfig().to_dict()
 

@@ -369,9 +369,7 @@ def load_inputs(
     realism = _complete_runs([log for log in sweeps if log.path in models]) if models else None
     modelled = [t for t in tunes if robot_model_of(t) is not None]
     tunes = [t for t in tunes if robot_model_of(t) is None]
-    return Inputs(
-        files, sweeps, tunes, runs, notes, sensitivity, optimisers, realism, modelled
-    )
+    return Inputs(files, sweeps, tunes, runs, notes, sensitivity, optimisers, realism, modelled)
 
 
 def robot_model_of(t: TuneRun) -> dict[str, Any] | None:

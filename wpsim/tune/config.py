@@ -222,7 +222,8 @@ class TuneConfig:
         _check_int("noise_replicates", self.noise_replicates, 1)
         if not isinstance(self.robot_model, Realism):
             raise ValueError(
-                f"robot_model must be a wpsim.realism.Realism, got {type(self.robot_model).__name__}"
+                "robot_model must be a wpsim.realism.Realism, got "
+                f"{type(self.robot_model).__name__}"
             )
         if self.noise_replicates > 1 and not self.robot_model.has_noise:
             raise ValueError(
@@ -536,7 +537,9 @@ class TuneKeys:
             integrator=defaults.INTEGRATOR if self.integrator is None else self.integrator,
         )
         if self.robot_model in (None, "ideal") and self.noise_seed is not None:
-            raise ValueError("--noise-seed applies only to a robot model with noise (--robot-model)")
+            raise ValueError(
+                "--noise-seed applies only to a robot model with noise (--robot-model)"
+            )
         realism = realism_model(
             "ideal" if self.robot_model is None else self.robot_model,
             noise_seed=0 if self.noise_seed is None else self.noise_seed,

@@ -182,7 +182,8 @@ class TuningObjective:
             raise TypeError(f"settings must be a SimSettings, got {type(self.settings).__name__}")
         if not isinstance(self.robot_model, Realism):
             raise TypeError(
-                f"robot_model must be a wpsim.realism.Realism, got {type(self.robot_model).__name__}"
+                "robot_model must be a wpsim.realism.Realism, got "
+                f"{type(self.robot_model).__name__}"
             )
         m = self.noise_replicates
         if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:

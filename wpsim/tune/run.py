@@ -300,7 +300,8 @@ class TuneResult:
         lines = [
             f"tuned {self.controller} ({', '.join(self.gain_names)}) on {self.config.scenario} "
             f"({len(self.config.paths)} path(s) x {self.config.replicates} start heading(s) "
-            f"per evaluation{_model_text(self.config)}); {ALGORITHM_LABELS.get(self.pareto.algorithm, self.pareto.algorithm)}"
+            f"per evaluation{_model_text(self.config)}); "
+            f"{ALGORITHM_LABELS.get(self.pareto.algorithm, self.pareto.algorithm)}"
             f", seed {self.config.seed}, "
             f"{self.pareto.n_evaluations} evaluations = {n_iter} iterations of "
             f"{self.config.n_particles}",

@@ -490,10 +490,7 @@ def _accelerations(ctx: Context, paper: pl.DataFrame) -> tuple[Table, str] | Non
             continue
         dt = float(r["dt"])
         cmd = _abs_accel(tr, _WHEEL, dt)
-        if r["robot_model"] == "ideal":
-            dlv = cmd
-        else:
-            dlv = _abs_accel(tr, _DELIVERED, dt)
+        dlv = cmd if r["robot_model"] == "ideal" else _abs_accel(tr, _DELIVERED, dt)
         peak[(r["controller"], r["robot_model"])] = max(
             peak.get((r["controller"], r["robot_model"]), 0.0), float(cmd.max())
         )
@@ -531,9 +528,7 @@ def _accelerations(ctx: Context, paper: pl.DataFrame) -> tuple[Table, str] | Non
         ),
         key="realism-wheel-acceleration",
     )
-    parts = [
-        f"{c} {m} {v:.0f} rad/s²" for (c, m), v in sorted(peak.items(), key=lambda kv: kv[0])
-    ]
+    parts = [f"{c} {m} {v:.0f} rad/s²" for (c, m), v in sorted(peak.items(), key=lambda kv: kv[0])]
     text = "Largest commanded wheel acceleration on the paper's trajectories: " + "; ".join(parts)
     text += "."
     return table, text
@@ -594,8 +589,15 @@ def _cross_tuning(rand: pl.DataFrame) -> tuple[Table, list[str]] | None:
                 f"({verdict})."
             )
     table = Table(
-        ("controller", "gains", "values", "evaluated under", "eq. 12 (mm)", "eq. 13 (mm/s)",
-         "arrived"),  # fmt: skip
+        (
+            "controller",
+            "gains",
+            "values",
+            "evaluated under",
+            "eq. 12 (mm)",
+            "eq. 13 (mm/s)",
+            "arrived",
+        ),
         tuple(rows),
         align="llllrrr",
         caption=(
