@@ -183,6 +183,7 @@ def test_gain_labels() -> None:
             "gain_set": ["default", "tuned", "tuned", "default"],
             "gains": [[1.51, 45.84], [1.0, 30.0], [0.5, 20.0], [1.51, 45.84]],
             "log": ["a", "a", "b", "b"],
+            "robot_model": ["ideal"] * 4,
         }
     )
     out = realism.gain_labels(runs, {"new": np.array([0.5, 20.0])})

@@ -9,8 +9,8 @@ other than ideal, :attr:`wpsim.report.inputs.Inputs.realism`) and the tunings ru
 realistic model (a tuning summary or log whose record names ``robot_model``). A run's gains are
 labelled ``default``, ``tuned (ideal)`` (point A of a tuning under the ideal model, ``wpsim sweep
 --tuned``) or ``tuned (realistic)`` (gains equal to point A of a realistic tuning in the inputs).
-A log that holds ``tuned (realistic)`` runs contributes those only (its other runs repeat those of
-the main comparison with other run ids, hence other noise).
+Each (controller, gains, model, scenario) cell comes from the first log in input order that holds
+it (a later log's runs of the cell repeat it with other run ids, hence other noise).
 
 Numbers: eq. 12 (mean |T|, mm) and eq. 13 (mean |v − v_r|, mm/s) per run, averaged over the runs
 of a cell; max |T| (mm) averaged over runs; arrival share; time to goal of the arrived runs (s);
@@ -98,8 +98,9 @@ def realistic_tunings(tunes: Sequence[Any]) -> dict[str, np.ndarray]:
 
 
 def gain_labels(runs: pl.DataFrame, tuned_realistic: dict[str, np.ndarray]) -> pl.DataFrame:
-    """``runs`` with a ``gains_label`` column (module docstring), less the runs of a log that
-    holds realistic-tuned runs other than those."""
+    """``runs`` with a ``gains_label`` column (module docstring); each (controller, gains,
+    model, scenario) cell from one log only, the first in input order that holds it (a later
+    log's runs of the cell repeat it with other run ids, hence other noise)."""
     labels = []
     for ctrl, gain_set, gains in runs.select("controller", "gain_set", "gains").iter_rows():
         a = tuned_realistic.get(ctrl)
@@ -112,8 +113,19 @@ def gain_labels(runs: pl.DataFrame, tuned_realistic: dict[str, np.ndarray]) -> p
         else:
             labels.append(str(gain_set))
     df = runs.with_columns(pl.Series("gains_label", labels, dtype=pl.String))
-    rlogs = df.filter(pl.col("gains_label") == TUNED_REAL)["log"].unique().to_list()
-    return df.filter(~pl.col("log").is_in(rlogs) | (pl.col("gains_label") == TUNED_REAL))
+    order = {name: i for i, name in enumerate(df["log"].unique(maintain_order=True).to_list())}
+    keys = ["controller", "gains_label", "robot_model", "scenario"]
+    keys = [k for k in keys if k in df.columns]
+    first = (
+        df.with_columns(pl.col("log").replace_strict(order, return_dtype=pl.Int64).alias("_o"))
+        .group_by(keys)
+        .agg(pl.col("_o").min())
+    )
+    return (
+        df.with_columns(pl.col("log").replace_strict(order, return_dtype=pl.Int64).alias("_o"))
+        .join(first, on=[*keys, "_o"], how="semi", nulls_equal=True)
+        .drop("_o")
+    )
 
 
 # --------------------------------------------------------------------------- build
@@ -524,7 +536,8 @@ def _accelerations(ctx: Context, paper: pl.DataFrame) -> tuple[Table, str] | Non
             "run (unperturbed start) of each trajectory and controller, from the logged trace: "
             "commanded = eq. 7's wheel speeds after the wheel clip (under the realistic model "
             "held over each control period, so a change lands in one step), delivered = what "
-            "the motors turned (the same under the ideal model)."
+            "the motors turned (the same under the ideal model). Mean = Σ|Δω_i| / (2 · run "
+            "time): how fast the wheel speeds vary on average; max = the largest single step."
         ),
         key="realism-wheel-acceleration",
     )
