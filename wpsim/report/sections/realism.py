@@ -597,9 +597,9 @@ def _cross_tuning(rand: pl.DataFrame) -> tuple[Table, list[str]] | None:
                 else "neither dominates"
             )
             text.append(
-                f"{ctrl} under the {m} model: ideal-tuned A eq. 12 {num(i['ct'])} mm, eq. 13 "
-                f"{num(i['ve'])} mm/s; realistic-tuned A {num(t['ct'])} mm, {num(t['ve'])} mm/s "
-                f"({verdict})."
+                f"{ctrl} under the {m} model: ideal-tuned A eq. 12 {num(i['ct'], 3)} mm, eq. 13 "
+                f"{num(i['ve'], 3)} mm/s; realistic-tuned A {num(t['ct'], 3)} mm, "
+                f"{num(t['ve'], 3)} mm/s ({verdict})."
             )
     table = Table(
         (
