@@ -152,7 +152,10 @@ def test_ordinary_configs_pass(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
                 i = args.index("--tuned") + 1
                 stand_in = _summaries(tmp_path, [f.split("tune-")[1][:-11] for f in
                                                  args[i].split(",")])  # fmt: skip
-                args[i] = ",".join(stand_in[f] for f in args[i].split(","))
+                # by file name: the realistic tunings' summaries are in another directory
+                args[i] = ",".join(
+                    stand_in[f"data/runs/peers/{f.rsplit('/', 1)[1]}"] for f in args[i].split(",")
+                )
             config = load_config(None, args)
             cost = config.check_cost()
             assert cost.runs == config.n_runs
