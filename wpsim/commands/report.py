@@ -34,6 +34,7 @@ SECTION_NAMES = (
     "turn_angle",
     "max_t",
     "peers",
+    "realism",
     "zoom",
     "robust",
     "performance",

@@ -38,6 +38,7 @@ __all__ = [
     "load_inputs",
     "read_tune_run",
     "read_tune_summary",
+    "robot_model_of",
     "sha256",
 ]
 
@@ -225,6 +226,11 @@ class Inputs:
         sensitivity: all complete runs of the sensitivity studies of Table III (module
             docstring), with a ``log`` column.
         optimisers: the comparisons of optimisers (:class:`wpsim.tune.compare.AlgorithmComparison`).
+        realism: all complete runs of the robot-model comparisons (sweep logs with a run of a
+            model other than ideal, issue 13), with a ``log`` column; kept out of ``runs`` so
+            that the paper's sections show the ideal model only, each run once.
+        realism_tunes: the tunings run under a robot model other than ideal (their record
+            names ``robot_model``), kept out of ``tunes`` for the same reason.
     """
 
     files: list[InputFile]
@@ -234,6 +240,8 @@ class Inputs:
     notes: list[str] = field(default_factory=list)
     sensitivity: pl.DataFrame | None = None
     optimisers: list[Any] = field(default_factory=list)
+    realism: pl.DataFrame | None = None
+    realism_tunes: list[TuneRun] = field(default_factory=list)
 
     def paper_runs(self) -> pl.DataFrame:
         """Runs of the paper's four trajectories (by scenario name)."""
@@ -310,6 +318,7 @@ def load_inputs(
     files: list[InputFile] = []
     sweeps: list[Any] = []
     studies: set[str] = set()
+    models: set[str] = set()
     tunes: list[TuneRun] = []
     optimisers: list[Any] = []
     notes: list[str] = []
@@ -339,6 +348,9 @@ def load_inputs(
             if several_settings(log.runs.filter(pl.col("complete"))):
                 kind += ", a sensitivity study of Table III"
                 studies.add(log.path)
+            elif (log.runs["robot_model"] != "ideal").any():
+                kind += ", a comparison of robot models"
+                models.add(log.path)
             sweeps.append(log)
             if not log.complete:
                 notes.append(log.describe())
@@ -353,11 +365,22 @@ def load_inputs(
         else:
             size, digest = os.path.getsize(path), sha256(path)
         files.append(InputFile(path, kind, size, digest, contents))
-    runs = _complete_runs([log for log in sweeps if log.path not in studies])
+    runs = _complete_runs([log for log in sweeps if log.path not in studies | models])
     sensitivity = (
         _complete_runs([log for log in sweeps if log.path in studies]) if studies else None
     )
-    return Inputs(files, sweeps, tunes, runs, notes, sensitivity, optimisers)
+    realism = _complete_runs([log for log in sweeps if log.path in models]) if models else None
+    modelled = [t for t in tunes if robot_model_of(t) is not None]
+    tunes = [t for t in tunes if robot_model_of(t) is None]
+    return Inputs(files, sweeps, tunes, runs, notes, sensitivity, optimisers, realism, modelled)
+
+
+def robot_model_of(t: TuneRun) -> dict[str, Any] | None:
+    """The robot model a tuning ran under (its record's ``robot_model``), None for ideal."""
+    for record in (t.summary, t.config):
+        if isinstance(record, dict) and isinstance(record.get("robot_model"), dict):
+            return record["robot_model"]
+    return None
 
 
 def _complete_runs(logs: Sequence[Any]) -> pl.DataFrame:
