@@ -1,10 +1,15 @@
 """Benchmark: the default optimiser on ZDT1 (3 variables, 5 000 evaluations).
 
 Checks the validation threshold on the benchmarked result and records throughput in
-``extra_info["evaluations_per_s"]``. Under ``--benchmark-disable`` it runs once, untimed.
+``extra_info["evaluations_per_s"]``, and the optimiser's own time (wall seconds of a run less the
+objective's, best round) in ``extra_info["optimiser_own_s"]``: ZDT1 costs microseconds, so this
+is the overhead a tuning pays on top of its simulations. Under ``--benchmark-disable`` it runs
+once, untimed.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import pytest
@@ -28,8 +33,21 @@ def test_minimize_zdt1_3var_5000(benchmark, zdt1_bounds) -> None:
     benchmark.group = "tuning"
     lower, upper = zdt1_bounds
 
+    spent = [0.0]
+    own: list[float] = []
+
+    def timed(X: np.ndarray) -> np.ndarray:
+        start = time.perf_counter()
+        F = ZDT1.objective(X)
+        spent[0] += time.perf_counter() - start
+        return F
+
     def run() -> ParetoResult:
-        return minimize(ZDT1.objective, lower, upper, evaluations=EVALUATIONS, seed=0)
+        spent[0] = 0.0
+        start = time.perf_counter()
+        result = minimize(timed, lower, upper, evaluations=EVALUATIONS, seed=0)
+        own.append(time.perf_counter() - start - spent[0])
+        return result
 
     result = benchmark(run)
     assert result.algorithm == DEFAULT_ALGORITHM
@@ -37,3 +55,4 @@ def test_minimize_zdt1_3var_5000(benchmark, zdt1_bounds) -> None:
     assert hypervolume_2d(result.F) >= THRESHOLD
     if benchmark.stats is not None:  # None under --benchmark-disable
         benchmark.extra_info["evaluations_per_s"] = EVALUATIONS / benchmark.stats.stats.min
+        benchmark.extra_info["optimiser_own_s"] = min(own)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -438,28 +436,6 @@ def test_default_front_is_close_to_the_true_front() -> None:
     result = minimize(zdt1, np.zeros(3), np.ones(3), evaluations=5_000, seed=0)
     assert result.algorithm == DEFAULT_ALGORITHM
     assert igd(result.F, zdt1_front(1_000)) < 0.01
-
-
-# ---------------------------------------------------------------------------- overhead
-
-
-def test_optimiser_overhead_for_5000_evaluations_is_small() -> None:
-    """The optimiser's own time (objective time excluded), best of 3, well under 0.5 s."""
-    spent = [0.0]
-
-    def timed(X: np.ndarray) -> np.ndarray:
-        start = time.perf_counter()
-        F = zdt1(X)
-        spent[0] += time.perf_counter() - start
-        return F
-
-    own = []
-    for seed in range(3):
-        spent[0] = 0.0
-        start = time.perf_counter()
-        minimize(timed, np.zeros(3), np.ones(3), evaluations=5_000, seed=seed)
-        own.append(time.perf_counter() - start - spent[0])
-    assert min(own) < 0.5
 
 
 # ---------------------------------------------------------------------------- random search

@@ -48,7 +48,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -322,31 +322,11 @@ class TuningObjective:
 
     def with_paths(self, paths: Sequence[Polyline]) -> TuningObjective:
         """The same objective on other polylines (e.g. a held-out test set)."""
-        return TuningObjective(
-            self.controller,
-            tuple(paths),
-            self.robot,
-            self.settings,
-            self.offsets,
-            self.require_arrival,
-            self.threads,
-            self.robot_model,
-            self.noise_replicates,
-        )
+        return replace(self, paths=tuple(paths))
 
     def with_offsets(self, offsets: npt.ArrayLike) -> TuningObjective:
         """The same objective with other replicate offsets (e.g. more, for validation)."""
-        return TuningObjective(
-            self.controller,
-            self.paths,
-            self.robot,
-            self.settings,
-            np.asarray(offsets),
-            self.require_arrival,
-            self.threads,
-            self.robot_model,
-            self.noise_replicates,
-        )
+        return replace(self, offsets=np.asarray(offsets))
 
 
 def concat_evaluations(parts: Sequence[Evaluation]) -> Evaluation:
@@ -383,14 +363,12 @@ class DistributedObjective:
     """
 
     def __init__(self, objective: TuningObjective, client: object, parts: int | None = None):
-        import dataclasses
-
         from wpsim import distributed
 
         self.objective = objective
         self._client = client
         self.parts = parts or max(1, distributed.worker_count(client))  # type: ignore[arg-type]
-        remote = dataclasses.replace(objective, threads=1)
+        remote = replace(objective, threads=1)
         self._remote = client.scatter(remote, broadcast=True, hash=False)  # type: ignore[attr-defined]
         self._calls = 0
 

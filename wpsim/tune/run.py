@@ -449,9 +449,9 @@ def tune(config: TuneConfig, *, progress: Progress | None = None) -> TuneResult:
         config.robot,
         settings,
         heading_offsets(config.replicates),
-        config.require_arrival,
-        config.robot_model,
-        config.noise_replicates,
+        require_arrival=config.require_arrival,
+        robot_model=config.robot_model,
+        noise_replicates=config.noise_replicates,
     )
     batches: list[Evaluation] = []
     sim_time = 0.0
