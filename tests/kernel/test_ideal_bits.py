@@ -8,7 +8,9 @@ integrators, the paper's scenarios and six random sharp-turn polylines), compute
     git archive 37f6f6d | tar -x -C /tmp/wpsim_main
     PYTHONPATH=/tmp/wpsim_main python tests/kernel/ideal_reference.py /tmp/ideal_main.npz
 
-and then hashed (see :func:`digest`).
+and then hashed (see :func:`digest`). The safety metrics (:data:`wpsim.metrics.SAFETY_COLUMNS`)
+came later and have no digest: they are new outputs, checked in tests/test_safety.py; every
+output that existed then must still be there, with the same bits.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from tests.kernel.ideal_reference import outputs
+from wpsim.metrics import SAFETY_COLUMNS
 from wpsim.realism import IDEAL
 from wpsim.sim import simulate
 
@@ -33,8 +36,9 @@ def digest(a: np.ndarray) -> str:
 def test_ideal_is_bit_identical_to_before() -> None:
     expected = json.loads(DIGESTS.read_text())
     got = {k: digest(v) for k, v in outputs().items()}
-    assert set(got) == set(expected)
-    differing = sorted(k for k in got if got[k] != expected[k])
+    assert set(expected) <= set(got), sorted(set(expected) - set(got))
+    assert {k.rsplit("/", 1)[1] for k in set(got) - set(expected)} <= set(SAFETY_COLUMNS)
+    differing = sorted(k for k in expected if got[k] != expected[k])
     assert differing == []
 
 
