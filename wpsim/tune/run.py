@@ -450,8 +450,8 @@ def tune(config: TuneConfig, *, progress: Progress | None = None) -> TuneResult:
         settings,
         heading_offsets(config.replicates),
         config.require_arrival,
-        config.robot_model,
-        config.noise_replicates,
+        robot_model=config.robot_model,
+        noise_replicates=config.noise_replicates,
     )
     batches: list[Evaluation] = []
     sim_time = 0.0
