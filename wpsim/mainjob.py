@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import re
 import shlex
 import subprocess
@@ -458,7 +459,6 @@ def run(
     are written to ``out`` and :class:`StepFailed` is raised; an interrupt stops every step.
     ``progress`` counts steps. Environment of the steps: this one with ``MPLBACKEND=Agg``.
     """
-    import queue
     import uuid
 
     from distributed import Event, as_completed
@@ -469,109 +469,152 @@ def run(
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     engine = distributed.Engine() if engine is None else engine
     steps = job.select(only)
-    selected = {s.name for s in steps}
     progress = Progress.quiet() if progress is None else progress
     progress.total = len(steps)
     out = sys.stdout if out is None else out
     os.makedirs(job.logs, exist_ok=True)
     token = uuid.uuid4().hex
     began = time.time()
-    events: queue.Queue[dict[str, object]] = queue.Queue()
-    running: dict[str, float] = {}
-    finished: list[StepResult] = []
-
-    def say(line: str) -> None:
-        progress.clear()
-        out.write(line + "\n")
-        out.flush()
-        progress.note(", ".join(running))
-
-    def drain() -> None:
-        while True:
-            try:
-                msg = events.get_nowait()
-            except queue.Empty:
-                return
-            name = str(msg["step"])
-            if msg["kind"] == "start":
-                running[name] = float(msg["time"])  # type: ignore[arg-type]
-                say(f"start: {name}: {msg['command']}")
-            elif msg["kind"] == "end":
-                running.pop(name, None)
-            else:
-                say(str(msg["text"]))
-
-    def on_event(event: tuple[float, dict[str, object]]) -> None:
-        msg = event[1]
-        if isinstance(msg, dict) and msg.get("job") == token:
-            events.put(msg)
-
+    report = _Report(token, out, progress)
     n_workers = jobs or engine.workers or distributed.cores()
     local = distributed.Engine(workers=n_workers) if engine.scheduler is None else engine
     with distributed.open_client(local, processes=False, threads_per_worker=n_workers) as client:
-        client.subscribe_topic(_TOPIC, on_event)
+        client.subscribe_topic(_TOPIC, report.on_event)
         stop = Event(f"wpsim-stop-{token}", client=client)
-        futures: dict[str, object] = {}
-        for i, step in enumerate(steps):
-            task = _StepTask(
-                step.name,
-                step.args,
-                step.inputs,
-                os.path.abspath(job.log_file(step)),
-                python,
-                os.getcwd(),
-                token,
-                poll,
-            )
-            deps = [futures[a] for a in step.after if a in selected]
-            futures[step.name] = client.submit(
-                _run_step,
-                task,
-                *deps,
-                key=f"wpsim-step-{token}-{i}",
-                priority=len(steps) - i,
-                pure=False,
-                retries=0,
-            )
-        names = {f.key: name for name, f in futures.items()}  # type: ignore[attr-defined]
-        left = set(futures)
+        futures = _submit(client, job, steps, token, python, poll)
         ready = as_completed(list(futures.values()), loop=client.loop, raise_errors=False)
         try:
             progress.update(0, force=True)
-            while left:
-                batch = ready.next_batch(block=False)
-                drain()
-                if not batch:
-                    time.sleep(poll)
-                    continue
-                for f in batch:
-                    name = names[f.key]
-                    left.discard(name)
-                    try:
-                        _, rc, start, end, log = f.result()
-                    except StepFailed as exc:
-                        drain()
-                        _stop(stop, running, drain)
-                        log = job.log_file(job.step(exc.step))
-                        lines = _tail(log)
-                        say(f"{exc.step}: last {len(lines)} lines of {log}:")
-                        for line in lines:
-                            say(f"  {line}")
-                        raise
-                    drain()
-                    running.pop(name, None)
-                    result = StepResult(name, rc, start - began, end - began, log)
-                    finished.append(result)
-                    progress.update(len(finished), force=True)
-                    say(f"done: {name} in {result.seconds:.1f} s")
+            finished = _collect(job, futures, ready, report, stop, began, poll)
         except BaseException:
             client.cancel(list(futures.values()), force=True)
-            _stop(stop, running, drain)
+            _stop(stop, report.running, report.drain)
             raise
         finally:
             progress.note("")
             progress.close()
     return JobResult(tuple(finished), time.time() - began)
+
+
+class _Report:
+    """What :func:`run` writes while the steps run: a line to ``out`` when a step starts (from
+    the workers' events on :data:`_TOPIC`, tagged with the job's ``token``), one when it ends,
+    and the running steps' names on ``progress``'s line."""
+
+    def __init__(self, token: str, out: TextIO, progress: Progress) -> None:
+        self.token = token
+        self.out = out
+        self.progress = progress
+        self.events: queue.Queue[dict[str, object]] = queue.Queue()
+        self.running: dict[str, float] = {}  # step name -> its start, epoch seconds
+
+    def say(self, line: str) -> None:
+        self.progress.clear()
+        self.out.write(line + "\n")
+        self.out.flush()
+        self.progress.note(", ".join(self.running))
+
+    def drain(self) -> None:
+        """Report the events received so far (in this thread; :meth:`on_event` only queues)."""
+        while True:
+            try:
+                msg = self.events.get_nowait()
+            except queue.Empty:
+                return
+            name = str(msg["step"])
+            if msg["kind"] == "start":
+                self.running[name] = float(msg["time"])  # type: ignore[arg-type]
+                self.say(f"start: {name}: {msg['command']}")
+            elif msg["kind"] == "end":
+                self.running.pop(name, None)
+            else:
+                self.say(str(msg["text"]))
+
+    def on_event(self, event: tuple[float, dict[str, object]]) -> None:
+        msg = event[1]
+        if isinstance(msg, dict) and msg.get("job") == self.token:
+            self.events.put(msg)
+
+
+def _submit(
+    client: object,
+    job: MainJob,
+    steps: Sequence[Step],
+    token: str,
+    python: str | None,
+    poll: float,
+) -> dict[str, object]:
+    """One Dask task per step, depending on the tasks of its ``after`` steps among ``steps``
+    (the others are taken as done); the earlier in the file, the higher its priority. Returns
+    the futures by step name."""
+    selected = {s.name for s in steps}
+    futures: dict[str, object] = {}
+    for i, step in enumerate(steps):
+        task = _StepTask(
+            step.name,
+            step.args,
+            step.inputs,
+            os.path.abspath(job.log_file(step)),
+            python,
+            os.getcwd(),
+            token,
+            poll,
+        )
+        deps = [futures[a] for a in step.after if a in selected]
+        futures[step.name] = client.submit(  # type: ignore[attr-defined]
+            _run_step,
+            task,
+            *deps,
+            key=f"wpsim-step-{token}-{i}",
+            priority=len(steps) - i,
+            pure=False,
+            retries=0,
+        )
+    return futures
+
+
+def _collect(
+    job: MainJob,
+    futures: dict[str, object],
+    ready: object,
+    report: _Report,
+    stop: object,
+    began: float,
+    poll: float,
+) -> list[StepResult]:
+    """Wait for every step's future (``ready``: their ``as_completed``), reporting as they end;
+    times relative to ``began``. On a :class:`StepFailed`, stops the running steps, writes the
+    failed step's last lines and re-raises."""
+    names = {f.key: name for name, f in futures.items()}  # type: ignore[attr-defined]
+    left = set(futures)
+    finished: list[StepResult] = []
+    while left:
+        batch = ready.next_batch(block=False)  # type: ignore[attr-defined]
+        report.drain()
+        if not batch:
+            time.sleep(poll)
+            continue
+        for f in batch:
+            name = names[f.key]
+            left.discard(name)
+            try:
+                _, rc, start, end, log = f.result()
+            except StepFailed as exc:
+                report.drain()
+                _stop(stop, report.running, report.drain)
+                log = job.log_file(job.step(exc.step))
+                lines = _tail(log)
+                report.say(f"{exc.step}: last {len(lines)} lines of {log}:")
+                for line in lines:
+                    report.say(f"  {line}")
+                raise
+            report.drain()
+            report.running.pop(name, None)
+            result = StepResult(name, rc, start - began, end - began, log)
+            finished.append(result)
+            report.progress.update(len(finished), force=True)
+            report.say(f"done: {name} in {result.seconds:.1f} s")
+    return finished
 
 
 def _stop(stop: object, running: dict[str, float], drain: object) -> None:
