@@ -200,6 +200,20 @@ _DEFAULT_VARIANTS = ",".join(f"{v.algorithm}:{v.particles}" for v in DEFAULT_VAR
 
 
 def _add_optimiser_options(opt: argparse._ArgumentGroup) -> None:
+    """The "optimiser" group: the swarm, how each candidate is scored, then --allow-large."""
+    _add_swarm_options(opt)
+    _add_scoring_options(opt)
+    opt.add_argument(
+        "--allow-large",
+        action="store_true",
+        default=None,
+        help="start even if the estimated cost (robot-steps, memory) passes the limits of "
+        "this machine (wpsim.budget)",
+    )
+
+
+def _add_swarm_options(opt: argparse._ArgumentGroup) -> None:
+    """--preset, the budget, the seeds, the swarm's size and algorithm, --compare-algorithms."""
     opt.add_argument(
         "--preset",
         choices=sorted(TUNING_PRESETS),
@@ -260,6 +274,10 @@ def _add_optimiser_options(opt: argparse._ArgumentGroup) -> None:
         f"{DEFAULT_SEEDS[0]}-{DEFAULT_SEEDS[-1]}) at equal evaluations, re-measure each front "
         "and compare them by hypervolume; writes <out>/compare-algorithms.json",
     )
+
+
+def _add_scoring_options(opt: argparse._ArgumentGroup) -> None:
+    """What each candidate is run on (start headings, robot model, noise) and how A is chosen."""
     opt.add_argument(
         "--replicates",
         type=_int_at_least(1),
@@ -313,13 +331,6 @@ def _add_optimiser_options(opt: argparse._ArgumentGroup) -> None:
         default=None,
         help="how point A is chosen: least mean square of the objectives min-max normalised "
         "over the front (default minmax), or of the raw values (none)",
-    )
-    opt.add_argument(
-        "--allow-large",
-        action="store_true",
-        default=None,
-        help="start even if the estimated cost (robot-steps, memory) passes the limits of "
-        "this machine (wpsim.budget)",
     )
 
 
