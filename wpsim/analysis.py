@@ -585,6 +585,31 @@ def turn_table(
             (pl.col("samples_outside_corridor") * pl.col("dt")).alias("seg_out_t"),
         )
     )
+    groups = _turn_groups(runs, per_segment, keys)
+    p95_table = _turn_p95(legs, seg, per_segment, keys)
+    table = (
+        groups.collect(engine=ENGINE)
+        .join(p95_table, on=keys, how="left")
+        .with_columns(_arrival_columns())
+    )
+    table = _finish(
+        table,
+        [
+            ("mean_cross_track", "n_runs"),
+            ("mean_velocity_error", "n_runs"),
+            ("angular_effort", "n_runs"),
+            ("time_to_goal", "n_arrived"),
+            *((c, "n_runs") for c in _SAFETY_T),
+        ],
+    )
+    columns = (*with_model_column(TURN_COLUMNS), *(TURN_SAFETY_COLUMNS if safety else ()))
+    return _models_shown(table.select(columns).sort(keys))
+
+
+def _turn_groups(runs: pl.DataFrame, per_segment: pl.DataFrame, keys: list[str]) -> pl.LazyFrame:
+    """:func:`turn_table`'s columns but the p95, one row per group of ``keys``, from its turn
+    segments (``seg_t``, ``seg_dv``: eq. 12, eq. 13 per segment): averaged per run and bin, then
+    over the runs."""
     outcome = _with_source(runs.lazy()).select("source", "run", "arrived", "time_to_goal")
     per_run = (
         _by_run(per_segment.lazy(), "k")
@@ -600,7 +625,7 @@ def turn_table(
         )
         .join(outcome, on=["source", "run"], how="left")
     )
-    groups = (
+    return (
         _by_run(per_run)
         .group_by(keys, maintain_order=True)
         .agg(
@@ -616,6 +641,13 @@ def turn_table(
             *_safety_per_group(),
         )
     )
+
+
+def _turn_p95(
+    legs: Legs, seg: pl.DataFrame, per_segment: pl.DataFrame, keys: list[str]
+) -> pl.DataFrame:
+    """``p95_abs_cross_track`` (mm) per group of ``keys``: the 0.95-quantile of |T| over the
+    pooled samples of the group's legs (:func:`pooled_quantile`)."""
     group_ids = seg.select(*keys, "group").unique()
     n_groups = int(seg["group"].max() or 0) + 1
     # each logged leg's group (−1: not a turn segment of a complete run), in the legs' order
@@ -635,28 +667,11 @@ def turn_table(
         .to_numpy()
     )
     p95 = pooled_quantile(legs, leg_group, n_groups, 0.95)
-    p95_table = group_ids.with_columns(
+    return group_ids.with_columns(
         pl.Series("p95_abs_cross_track", p95)
         .gather(group_ids["group"].cast(pl.Int64))
         .alias("p95_abs_cross_track")
     ).drop("group")
-    table = (
-        groups.collect(engine=ENGINE)
-        .join(p95_table, on=keys, how="left")
-        .with_columns(_arrival_columns())
-    )
-    table = _finish(
-        table,
-        [
-            ("mean_cross_track", "n_runs"),
-            ("mean_velocity_error", "n_runs"),
-            ("angular_effort", "n_runs"),
-            ("time_to_goal", "n_arrived"),
-            *((c, "n_runs") for c in _SAFETY_T),
-        ],
-    )
-    columns = (*with_model_column(TURN_COLUMNS), *(TURN_SAFETY_COLUMNS if safety else ()))
-    return _models_shown(table.select(columns).sort(keys))
 
 
 #: Per-turn safety columns with a t-interval (``_ci_low``/``_ci_high``) in :func:`turn_table`.
