@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from wpsim._types import F64, I64
-from wpsim.controllers import get
+from wpsim.controllers import Controller, get
 from wpsim.progress import Progress
 from wpsim.sim import SimSettings
 from wpsim.textformat import text_table
@@ -481,15 +481,7 @@ def tune(config: TuneConfig, *, progress: Progress | None = None) -> TuneResult:
         )
     t_opt = time.perf_counter() - t_start
     progress.note("re-measuring point A and the default gains")
-    evaluations = Evaluation(
-        F=np.concatenate([b.F for b in batches]),
-        spread=np.concatenate([b.spread for b in batches]),
-        arrived_fraction=np.concatenate([b.arrived_fraction for b in batches]),
-        diverged=np.concatenate([b.diverged for b in batches]),
-        max_steps=np.concatenate([b.max_steps for b in batches]),
-        runs=objective.runs_per_candidate,
-    )
-    iteration = np.concatenate([np.full(len(b), i, dtype=np.int64) for i, b in enumerate(batches)])
+    evaluations, iteration = _concatenate(batches, objective.runs_per_candidate)
     if pareto.F.shape[0] == 0:
         raise ValueError(
             f"no feasible gain vector in {pareto.n_evaluations} evaluations "
@@ -497,30 +489,10 @@ def tune(config: TuneConfig, *, progress: Progress | None = None) -> TuneResult:
             f"{int(evaluations.diverged.sum())} diverged): widen the bounds or t_max"
         )
     selected = select_a(pareto.F, config.normalisation)
-
-    # Re-measure A and the default gains with more replicates, in one batch per path set.
     t0 = time.perf_counter()
-    # Timed-out runs count here (with their eq. 12/13 up to t_max) and show in arrived_fraction.
-    check = TuningObjective(
-        controller,
-        config.paths,
-        config.robot,
-        settings,
-        heading_offsets(config.validation_replicates),
-        require_arrival=False,
-        robot_model=config.robot_model,
-        noise_replicates=config.noise_replicates,
+    validation, reference, test, reference_test = _remeasure(
+        config, controller, settings, pareto.X[selected]
     )
-    default = np.array(controller.default_gains, dtype=np.float64)
-    pair = np.stack([pareto.X[selected], default])
-    e_train = check.evaluate(pair)
-    validation = _assessment(e_train, 0, pair[0], "train")
-    reference = _assessment(e_train, 1, pair[1], "train")
-    test = reference_test = None
-    if config.test_paths:
-        e_test = check.with_paths(config.test_paths).evaluate(pair)
-        test = _assessment(e_test, 0, pair[0], "test")
-        reference_test = _assessment(e_test, 1, pair[1], "test")
     t_assess = time.perf_counter() - t0
     progress.note("")
     progress.close()
@@ -546,6 +518,51 @@ def tune(config: TuneConfig, *, progress: Progress | None = None) -> TuneResult:
             "assess": t_assess,
         },
     )
+
+
+def _concatenate(batches: Sequence[Evaluation], runs: int) -> tuple[Evaluation, I64]:
+    """The swarm's evaluations in evaluation order, one :class:`Evaluation` of ``(E, ...)``
+    arrays (``runs`` per candidate), and ``(E,)`` int64 the iteration (batch) of each."""
+    evaluations = Evaluation(
+        F=np.concatenate([b.F for b in batches]),
+        spread=np.concatenate([b.spread for b in batches]),
+        arrived_fraction=np.concatenate([b.arrived_fraction for b in batches]),
+        diverged=np.concatenate([b.diverged for b in batches]),
+        max_steps=np.concatenate([b.max_steps for b in batches]),
+        runs=runs,
+    )
+    iteration = np.concatenate([np.full(len(b), i, dtype=np.int64) for i, b in enumerate(batches)])
+    return evaluations, iteration
+
+
+def _remeasure(
+    config: TuneConfig, controller: Controller, settings: SimSettings, a_gains: F64
+) -> tuple[Assessment, Assessment, Assessment | None, Assessment | None]:
+    """Point A (``a_gains``, ``(K,)``) and the default gains re-measured with
+    ``config.validation_replicates`` start headings, in one batch per path set: (A, default)
+    on the training paths, then on the test paths (None without ``config.test_paths``)."""
+    # Timed-out runs count here (with their eq. 12/13 up to t_max) and show in arrived_fraction.
+    check = TuningObjective(
+        controller,
+        config.paths,
+        config.robot,
+        settings,
+        heading_offsets(config.validation_replicates),
+        require_arrival=False,
+        robot_model=config.robot_model,
+        noise_replicates=config.noise_replicates,
+    )
+    default = np.array(controller.default_gains, dtype=np.float64)
+    pair = np.stack([a_gains, default])
+    e_train = check.evaluate(pair)
+    validation = _assessment(e_train, 0, pair[0], "train")
+    reference = _assessment(e_train, 1, pair[1], "train")
+    test = reference_test = None
+    if config.test_paths:
+        e_test = check.with_paths(config.test_paths).evaluate(pair)
+        test = _assessment(e_test, 0, pair[0], "test")
+        reference_test = _assessment(e_test, 1, pair[1], "test")
+    return validation, reference, test, reference_test
 
 
 # --------------------------------------------------------------------------- comparisons
