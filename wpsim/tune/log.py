@@ -149,20 +149,15 @@ def write_tune_log(
 
     target = Path(path)
     e = int(np.shape(history_X)[0])
-    lengths = {
-        "history_F": np.shape(history_F)[0],
-        "iteration": np.shape(iteration)[0],
-        "spread": np.shape(spread)[0],
-        "arrived_fraction": np.shape(arrived_fraction)[0],
-        "diverged": np.shape(diverged)[0],
-        "max_steps": np.shape(max_steps)[0],
-    }
-    bad = {k: v for k, v in lengths.items() if v != e}
-    if bad:
-        raise ValueError(
-            f"every per-evaluation array must have {e} rows like history_X; got "
-            + ", ".join(f"{k} {v}" for k, v in bad.items())
-        )
+    _check_rows(
+        e,
+        history_F=history_F,
+        iteration=iteration,
+        spread=spread,
+        arrived_fraction=arrived_fraction,
+        diverged=diverged,
+        max_steps=max_steps,
+    )
     if not 0 <= selected < np.shape(front_X)[0]:
         raise ValueError(
             f"selected must index the {np.shape(front_X)[0]} front rows, got {selected}"
@@ -186,44 +181,73 @@ def write_tune_log(
             writer.add_message(channels[topic], log_time=t, publish_time=t, data=data, sequence=seq)
 
         put("/tune/config", 0, 0, _clean(config))
-        gains = np.asarray(history_X, dtype=np.float64).tolist()
-        objectives = _nan_to_none(np.asarray(history_F, dtype=np.float64).tolist())
-        spreads = _nan_to_none(np.asarray(spread, dtype=np.float64).tolist())
-        finite = np.isfinite(np.asarray(history_F)).all(axis=1).tolist()
-        it = np.asarray(iteration).tolist()
-        arr = np.asarray(arrived_fraction, dtype=np.float64).tolist()
-        div = np.asarray(diverged, dtype=bool).tolist()
-        steps = np.asarray(max_steps).tolist()
-        for i in range(e):
-            put(
-                "/tune/evaluation",
-                i,
-                i,
-                {
-                    "index": i,
-                    "iteration": it[i],
-                    "gains": gains[i],
-                    "objectives": objectives[i],
-                    "spread": spreads[i],
-                    "finite": finite[i],
-                    "arrived_fraction": arr[i],
-                    "diverged": div[i],
-                    "max_steps": steps[i],
-                },
-            )
-        fX = np.asarray(front_X, dtype=np.float64).tolist()
-        fF = _nan_to_none(np.asarray(front_F, dtype=np.float64).tolist())
-        for rank, (g, f) in enumerate(zip(fX, fF, strict=True)):
-            put(
-                "/tune/front",
-                e,
-                rank,
-                {"rank": rank, "gains": g, "objectives": f, "selected": rank == selected},
-            )
+        evaluations = _evaluation_messages(
+            history_X, history_F, iteration, spread, arrived_fraction, diverged, max_steps
+        )
+        for i, message in enumerate(evaluations):
+            put("/tune/evaluation", i, i, message)
+        for rank, message in enumerate(_front_messages(front_X, front_F, selected)):
+            put("/tune/front", e, rank, message)
         put("/tune/summary", e, 0, _clean(summary))
         writer.finish()
     os.replace(part, target)
     return target
+
+
+def _check_rows(e: int, **arrays: np.ndarray) -> None:
+    """ValueError unless every per-evaluation array has ``e`` rows (those of history_X)."""
+    bad = {k: np.shape(v)[0] for k, v in arrays.items() if np.shape(v)[0] != e}
+    if bad:
+        raise ValueError(
+            f"every per-evaluation array must have {e} rows like history_X; got "
+            + ", ".join(f"{k} {v}" for k, v in bad.items())
+        )
+
+
+def _evaluation_messages(
+    history_X: np.ndarray,
+    history_F: np.ndarray,
+    iteration: np.ndarray,
+    spread: np.ndarray,
+    arrived_fraction: np.ndarray,
+    diverged: np.ndarray,
+    max_steps: np.ndarray,
+) -> list[dict[str, Any]]:
+    """The ``/tune/evaluation`` messages, one per row (arguments as :func:`write_tune_log`'s)."""
+    gains = np.asarray(history_X, dtype=np.float64).tolist()
+    objectives = _nan_to_none(np.asarray(history_F, dtype=np.float64).tolist())
+    spreads = _nan_to_none(np.asarray(spread, dtype=np.float64).tolist())
+    finite = np.isfinite(np.asarray(history_F)).all(axis=1).tolist()
+    it = np.asarray(iteration).tolist()
+    arr = np.asarray(arrived_fraction, dtype=np.float64).tolist()
+    div = np.asarray(diverged, dtype=bool).tolist()
+    steps = np.asarray(max_steps).tolist()
+    return [
+        {
+            "index": i,
+            "iteration": it[i],
+            "gains": gains[i],
+            "objectives": objectives[i],
+            "spread": spreads[i],
+            "finite": finite[i],
+            "arrived_fraction": arr[i],
+            "diverged": div[i],
+            "max_steps": steps[i],
+        }
+        for i in range(len(gains))
+    ]
+
+
+def _front_messages(
+    front_X: np.ndarray, front_F: np.ndarray, selected: int
+) -> list[dict[str, Any]]:
+    """The ``/tune/front`` messages, one per front row (``rank``), point A ``selected``."""
+    fX = np.asarray(front_X, dtype=np.float64).tolist()
+    fF = _nan_to_none(np.asarray(front_F, dtype=np.float64).tolist())
+    return [
+        {"rank": rank, "gains": g, "objectives": f, "selected": rank == selected}
+        for rank, (g, f) in enumerate(zip(fX, fF, strict=True))
+    ]
 
 
 def read_tune_log(path: str | os.PathLike[str]) -> dict[str, list[dict[str, Any]]]:
