@@ -951,18 +951,7 @@ def minimize(
         progress.update(0, force=True)
     while done < evaluations:
         X = opt.ask()[: evaluations - done]
-        F = np.asarray(f(X.copy()), dtype=np.float64)
-        expected = f"({X.shape[0]}, {'M' if n_objectives is None else n_objectives})"
-        if F.ndim != 2 or F.shape[0] != X.shape[0] or F.shape[1] < 1:
-            raise ValueError(
-                f"objective returned shape {F.shape}, expected {expected}:"
-                " one row of objectives per candidate"
-            )
-        if n_objectives is not None and F.shape[1] != n_objectives:
-            raise ValueError(
-                f"objective returned shape {F.shape}, expected {expected}:"
-                " the number of objectives changed between calls"
-            )
+        F = _objectives(f(X.copy()), X.shape[0], n_objectives)
         n_objectives = F.shape[1]
         opt.tell(X, F)
         batches_X.append(X)
@@ -970,9 +959,36 @@ def minimize(
         done += X.shape[0]
         if progress is not None:
             progress.update(done)
+    return _result(opt, np.concatenate(batches_X), np.concatenate(batches_F), seed_value, algorithm)
 
-    history_X = np.concatenate(batches_X)
-    history_F = np.concatenate(batches_F)
+
+def _objectives(value: npt.ArrayLike, n: int, n_objectives: int | None) -> F64:
+    """``f``'s answer for ``n`` candidates as an ``(n, M)`` float64 array; ValueError for another
+    shape, or an M other than ``n_objectives`` (that of the earlier calls; None: the first)."""
+    F = np.asarray(value, dtype=np.float64)
+    expected = f"({n}, {'M' if n_objectives is None else n_objectives})"
+    if F.ndim != 2 or F.shape[0] != n or F.shape[1] < 1:
+        raise ValueError(
+            f"objective returned shape {F.shape}, expected {expected}:"
+            " one row of objectives per candidate"
+        )
+    if n_objectives is not None and F.shape[1] != n_objectives:
+        raise ValueError(
+            f"objective returned shape {F.shape}, expected {expected}:"
+            " the number of objectives changed between calls"
+        )
+    return F
+
+
+def _result(
+    opt: MOPSO | OMOPSO | SMPSO | RandomSearch,
+    history_X: F64,
+    history_F: F64,
+    seed: int | None,
+    algorithm: str,
+) -> ParetoResult:
+    """The :class:`ParetoResult` of a finished run: ``opt``'s archive sorted by the objectives
+    (lexicographically), every evaluation ``(E, D)``, ``(E, M)``; all arrays read-only."""
     front_X, front_F = opt.archive_X, opt.archive_F
     order = np.lexsort(front_F.T[::-1])
     arrays = (front_X[order], front_F[order], history_X, history_F)
@@ -983,8 +999,8 @@ def minimize(
         F=arrays[1],
         history_X=history_X,
         history_F=history_F,
-        n_evaluations=done,
+        n_evaluations=history_X.shape[0],
         n_nonfinite=int((~np.isfinite(history_F).all(axis=1)).sum()),
-        seed=seed_value,
+        seed=seed,
         algorithm=algorithm,
     )
