@@ -37,14 +37,16 @@ import functools
 import json
 import math
 import sys
+from collections.abc import Mapping
 
 from wpsim import defaults
 from wpsim.cli import UsageError
 from wpsim.commands import _common
 from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.metrics import METRIC_COLUMNS
+from wpsim.paths import Polyline
 from wpsim.realism import PARAMETERS, PRESETS, Parameter, Realism, model, parse_value
-from wpsim.sim import simulate
+from wpsim.sim import SimResult, SimSettings, simulate
 
 #: The noise seed's flag (not a parameter of the model's physics, so not in PARAMETERS).
 NOISE_SEED = Parameter("noise_seed", "", "seed of the run's noise (with the run's id), >= 0")
@@ -179,40 +181,8 @@ def run(args: argparse.Namespace) -> int:
     gain_map = dict(zip(result.gain_names, (float(g) for g in gains), strict=True))
 
     if args.json:
-        record: dict[str, object] = dict(metrics)
-        record["controller"] = result.controller
-        record["gains"] = gain_map
-        record["path"] = {
-            "name": path.name,
-            "n_waypoints": path.n_waypoints,
-            "length": path.length,
-        }
-        record["settings"] = {
-            "dt": settings.dt,
-            "tolerance": settings.tolerance,
-            "t_max": t_max,
-            "t_max_rule": t_max_rule,
-            "integrator": settings.integrator,
-            "corridor": settings.corridor,
-            "robot": args.robot,
-        }
-        record["robot_model"] = realism_record(realism)
-        record["kernel"] = {
-            "engine": result.engine,
-            "compile_seconds": result.compile_seconds,
-            "compiled_from_cache": result.compiled_from_cache,
-        }
-        record["units"] = (
-            {name: unit for name, (_, unit) in METRIC_COLUMNS.items()}
-            | {
-                "path.length": "mm",
-                "settings.dt": "s",
-                "settings.tolerance": "mm",
-                "settings.t_max": "s",
-                "settings.corridor": "mm",
-                "kernel.compile_seconds": "s",
-            }
-            | {f"robot_model.{p.name}": p.unit for p in PARAMETERS if p.unit}
+        record = _json_record(
+            args, result, metrics, gain_map, path, settings, realism, t_max, t_max_rule
         )
         print(json.dumps(record, allow_nan=False))
         return 0
@@ -243,3 +213,53 @@ def run(args: argparse.Namespace) -> int:
     )
     sys.stdout.write("\n".join([*lines, "", table, "", outcome]) + "\n")
     return 0
+
+
+def _json_record(
+    args: argparse.Namespace,
+    result: SimResult,
+    metrics: Mapping[str, object],
+    gain_map: dict[str, float],
+    path: Polyline,
+    settings: SimSettings,
+    realism: Realism,
+    t_max: float,
+    t_max_rule: str,
+) -> dict[str, object]:
+    """``--json``'s object (the module docstring): the metrics, then what was run, with units."""
+    record: dict[str, object] = dict(metrics)
+    record["controller"] = result.controller
+    record["gains"] = gain_map
+    record["path"] = {
+        "name": path.name,
+        "n_waypoints": path.n_waypoints,
+        "length": path.length,
+    }
+    record["settings"] = {
+        "dt": settings.dt,
+        "tolerance": settings.tolerance,
+        "t_max": t_max,
+        "t_max_rule": t_max_rule,
+        "integrator": settings.integrator,
+        "corridor": settings.corridor,
+        "robot": args.robot,
+    }
+    record["robot_model"] = realism_record(realism)
+    record["kernel"] = {
+        "engine": result.engine,
+        "compile_seconds": result.compile_seconds,
+        "compiled_from_cache": result.compiled_from_cache,
+    }
+    record["units"] = (
+        {name: unit for name, (_, unit) in METRIC_COLUMNS.items()}
+        | {
+            "path.length": "mm",
+            "settings.dt": "s",
+            "settings.tolerance": "mm",
+            "settings.t_max": "s",
+            "settings.corridor": "mm",
+            "kernel.compile_seconds": "s",
+        }
+        | {f"robot_model.{p.name}": p.unit for p in PARAMETERS if p.unit}
+    )
+    return record
