@@ -684,6 +684,24 @@ def _open_complete(f: io.BufferedReader, path: str, size: int, tail: bytes) -> M
         crc = zlib.crc32(tail[: 1 + 8 + 8 + 8], crc)
         if crc != summary_crc:
             raise LogError(f"{path}: corrupted: the summary section fails its CRC check")
+    schemas, channels, chunk_indexes, metadata_indexes, counts = _read_summary(summary, path)
+    metadata = [_read_metadata(f, path, size, mi) for mi in metadata_indexes]
+    chunks = [_chunk_ref(f, path, size, ci) for ci in chunk_indexes]
+    chunks.sort(key=lambda c: c.offset)
+    return McapFile(path, schemas, channels, metadata, chunks, True, size, None, counts)
+
+
+def _read_summary(
+    summary: bytes, path: str
+) -> tuple[
+    dict[int, Schema],
+    dict[int, Channel],
+    list[ChunkIndex],
+    list[MetadataIndex],
+    dict[int, int] | None,
+]:
+    """The summary section's schemas, channels, chunk and metadata indexes and message counts
+    (None without a Statistics record)."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     chunk_indexes: list[ChunkIndex] = []
@@ -713,60 +731,63 @@ def _open_complete(f: io.BufferedReader, path: str, size: int, tail: bytes) -> M
             stream.read(rest)
     except Exception as exc:
         raise LogError(f"{path}: corrupted: the summary section is malformed ({exc})") from None
-    metadata = []
-    for mi in metadata_indexes:
-        if mi.offset + mi.length > size or mi.length < 9:
-            raise LogError(f"{path}: corrupted: a metadata index points outside the file")
-        f.seek(mi.offset)
-        try:
-            rec = _read_exact(f, mi.length)
-            if rec[0] != Opcode.METADATA:
-                raise ValueError
-            m = Metadata.read(ReadDataStream(io.BytesIO(rec[9:])))
-        except Exception:
-            raise LogError(
-                f"{path}: corrupted: no metadata record at byte {mi.offset} as its index says"
-            ) from None
-        metadata.append((m.name, dict(m.metadata)))
-    chunks = []
-    for ci in chunk_indexes:
-        if ci.chunk_start_offset >= size:
-            raise LogError(f"{path}: corrupted: a chunk index points outside the file")
-        f.seek(ci.chunk_start_offset)
-        try:
-            rec = _read_exact(f, 9 + 64)
-        except EOFError:
-            raise LogError(
-                f"{path}: corrupted: the chunk at byte {ci.chunk_start_offset} is past the end"
-            ) from None
-        if rec[0] != Opcode.CHUNK:
-            raise LogError(
-                f"{path}: corrupted: no chunk record at byte {ci.chunk_start_offset} as the "
-                "chunk index says"
-            )
-        _start, _end, usize, compression, rlen, crc = _parse_chunk_header(
-            rec[9:], path, ci.chunk_start_offset
+    return schemas, channels, chunk_indexes, metadata_indexes, counts
+
+
+def _read_metadata(
+    f: io.BufferedReader, path: str, size: int, mi: MetadataIndex
+) -> tuple[str, dict[str, str]]:
+    """(name, key/values) of the Metadata record a metadata index points to."""
+    if mi.offset + mi.length > size or mi.length < 9:
+        raise LogError(f"{path}: corrupted: a metadata index points outside the file")
+    f.seek(mi.offset)
+    try:
+        rec = _read_exact(f, mi.length)
+        if rec[0] != Opcode.METADATA:
+            raise ValueError
+        m = Metadata.read(ReadDataStream(io.BytesIO(rec[9:])))
+    except Exception:
+        raise LogError(
+            f"{path}: corrupted: no metadata record at byte {mi.offset} as its index says"
+        ) from None
+    return m.name, dict(m.metadata)
+
+
+def _chunk_ref(f: io.BufferedReader, path: str, size: int, ci: ChunkIndex) -> ChunkRef:
+    """The chunk a chunk index points to, its record header read and checked against the file."""
+    if ci.chunk_start_offset >= size:
+        raise LogError(f"{path}: corrupted: a chunk index points outside the file")
+    f.seek(ci.chunk_start_offset)
+    try:
+        rec = _read_exact(f, 9 + 64)
+    except EOFError:
+        raise LogError(
+            f"{path}: corrupted: the chunk at byte {ci.chunk_start_offset} is past the end"
+        ) from None
+    if rec[0] != Opcode.CHUNK:
+        raise LogError(
+            f"{path}: corrupted: no chunk record at byte {ci.chunk_start_offset} as the "
+            "chunk index says"
         )
-        data_offset = ci.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len(compression) + 8
-        if data_offset + rlen > size:
-            raise LogError(
-                f"{path}: corrupted: the chunk at byte {ci.chunk_start_offset} runs past the end"
-            )
-        chunks.append(
-            ChunkRef(
-                offset=ci.chunk_start_offset,
-                data_offset=data_offset,
-                compressed_size=rlen,
-                uncompressed_size=usize,
-                compression=compression,
-                start=ci.message_start_time,
-                end=ci.message_end_time,
-                channels=frozenset(ci.message_index_offsets) or None,
-                crc=crc,
-            )
+    _start, _end, usize, compression, rlen, crc = _parse_chunk_header(
+        rec[9:], path, ci.chunk_start_offset
+    )
+    data_offset = ci.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len(compression) + 8
+    if data_offset + rlen > size:
+        raise LogError(
+            f"{path}: corrupted: the chunk at byte {ci.chunk_start_offset} runs past the end"
         )
-    chunks.sort(key=lambda c: c.offset)
-    return McapFile(path, schemas, channels, metadata, chunks, True, size, None, counts)
+    return ChunkRef(
+        offset=ci.chunk_start_offset,
+        data_offset=data_offset,
+        compressed_size=rlen,
+        uncompressed_size=usize,
+        compression=compression,
+        start=ci.message_start_time,
+        end=ci.message_end_time,
+        channels=frozenset(ci.message_index_offsets) or None,
+        crc=crc,
+    )
 
 
 def _scan(f: io.BufferedReader, path: str, size: int) -> McapFile:
