@@ -783,15 +783,12 @@ class Log:
 def _iter_trace_frames(
     log: Log, chunks: list, channel: int, need: set[str], schema: dict[str, pl.DataType]
 ) -> Iterator[pl.DataFrame]:
+    """One frame per trace block of ``chunks``: the columns of ``need``, in ``schema``'s order
+    (stored ones decoded on reader threads, run, step and t from the block's segments, derived
+    ones recomputed by :func:`_derive_columns`); null where a block lacks a column."""
     mf = log._mcap
     order = [name for name in schema if name in need]
-    stored_wanted: set[str] = set()
-    for name in need:
-        stored_wanted |= {name} | _NEEDS.get(name, set())
-    if stored_wanted & set(_DERIVED_ROW) - {"x_e", "y_e"} or need & set(_DERIVED_ROW):
-        # derive_ideal reads every input of every derived column
-        stored_wanted |= {"x", "y", "waypoint", "v_cmd", "omega_cmd"}
-    decode = frozenset(stored_wanted - {"run", "step", "t"})
+    decode = _stored_to_decode(need)
 
     def blocks(data: bytes, msgs: list) -> list[tuple[dict, dict]]:
         """The chunk's trace blocks, decoded (on a reader thread)."""
@@ -819,123 +816,184 @@ def _iter_trace_frames(
             stride = int(head["stride"])  # type: ignore[call-overload]
             if not cols:
                 raise LogError(f"{mf.path}: corrupted: a trace message holds no column")
-            run = np.repeat(seg_run, seg_rows)
-            offsets = np.arange(n, dtype=np.int64) - np.repeat(
-                np.cumsum(seg_rows) - seg_rows, seg_rows
-            )
-            step = np.repeat(seg_first, seg_rows) + offsets * stride
-            if step.size and (step.max() >= 1 << 32 or run.max() >= 1 << 32):
-                raise LogError(f"{mf.path}: corrupted: a trace message's steps are out of range")
-            out: dict[str, np.ndarray] = {
-                "run": run.astype(np.uint32),
-                "step": step.astype(np.uint32),
-            }
+            step, out = _run_and_step(mf.path, seg_run, seg_first, seg_rows, stride, n)
             todo = [c for c in derive if not (c in cols and cols[c].size == n)]
             if "t" in need or todo:
                 if tables is None:
                     tables = log._run_tables()
                     state = tables.state()
-                rows_ = np.array([tables.row_of.get(int(r), -1) for r in seg_run], np.int64)
-                if (rows_ < 0).any():
-                    bad = int(seg_run[rows_ < 0][0])
-                    raise LogError(
-                        f"{mf.path}: corrupted: trace rows of run {bad}, which has no "
-                        f"{schemas.TOPIC_RUN} message"
-                    )
+                rows_ = _table_rows(mf.path, tables, seg_run)
                 if "t" in need:
                     out["t"] = step * np.repeat(tables.dt[rows_], seg_rows)
             if todo:
                 assert tables is not None
                 assert state is not None
-                if any(tables.model[p] != schemas.IDEAL for p in rows_.tolist()):
-                    raise LogError(
-                        f"{mf.path}: the trace of a run of robot model "
-                        f"{tables.model[int(rows_[0])]!r} lacks {', '.join(todo)}, which wpsim "
-                        "recomputes only for the ideal model"
-                    )
-                missing = [
-                    c
-                    for c in ("x", "y", "waypoint", "v_cmd", "omega_cmd")
-                    if c not in cols or cols[c].size != n
-                ]
-                if missing:
-                    raise LogError(
-                        f"{mf.path}: corrupted: a trace message lacks {', '.join(missing)}"
-                    )
-                k = cols["waypoint"].astype(np.int64)
-                if k.size and (
-                    (k < 0).any() or (k >= np.repeat(tables.count[rows_], seg_rows)).any()
-                ):
-                    raise LogError(
-                        f"{mf.path}: corrupted: a trace message has waypoint indices past its "
-                        "runs' polylines"
-                    )
-                want = np.zeros(codec.N_DERIVED, np.bool_)
-                for c in todo:
-                    if c == "theta_e":
-                        want[codec.D_XE] = want[codec.D_YE] = True
-                    else:
-                        want[_DERIVED_ROW[c]] = True
-                if stride > 1:  # the heading vector cannot be replayed across skipped steps
-                    want[codec.D_XE] = want[codec.D_YE] = False
-                derived = np.empty((codec.N_DERIVED, n))
-                valid = np.ones(n, np.bool_)
-                codec.derive_ideal(
-                    rows_,
-                    seg_first,
-                    seg_rows,
-                    cols["x"],
-                    cols["y"],
-                    k,
-                    cols["v_cmd"],
-                    cols["omega_cmd"],
-                    tables.xy,
-                    tables.seg_cos,
-                    tables.seg_sin,
-                    tables.par,
-                    tables.coefs,
-                    tables.n_coefs,
-                    tables.coef_row,
-                    state,
-                    want,
-                    derived,
-                    valid,
+                _derive_columns(
+                    mf.path, tables, state, rows_, seg_first, seg_rows, stride, n, cols, todo, out
                 )
-                for c in todo:
-                    if c == "theta_e":
-                        xe = (
-                            cols["x_e"]
-                            if "x_e" in cols and cols["x_e"].size == n
-                            else derived[codec.D_XE]
-                        )
-                        ye = (
-                            cols["y_e"]
-                            if "y_e" in cols and cols["y_e"].size == n
-                            else derived[codec.D_YE]
-                        )
-                        from wpsim.errors import heading_error
+            yield _block_frame(order, schema, out, cols, n)
 
-                        with np.errstate(invalid="ignore"):
-                            out[c] = heading_error(xe, ye)
-                    elif want[_DERIVED_ROW[c]]:
-                        out[c] = derived[_DERIVED_ROW[c]]
-                    else:
-                        out[c] = np.full(n, np.nan)
-                        valid[:] = False
-                if not valid.all():
-                    for c in ("x_e", "y_e", "theta_e"):
-                        if c in out and c in todo:
-                            out[c] = _with_nulls(out[c], valid)
-            series = []
-            for name in order:
-                arr = out.get(name, cols.get(name))
-                if arr is None or (isinstance(arr, np.ndarray) and arr.size != n):
-                    series.append(pl.Series(name, [None] * n, dtype=schema[name]))
-                elif isinstance(arr, pl.Series):
-                    series.append(arr.alias(name))
-                else:
-                    series.append(pl.Series(name, arr).cast(schema[name]))
-            yield pl.DataFrame(series)
+
+def _stored_to_decode(need: set[str]) -> frozenset[str]:
+    """The stored trace columns to decode for the columns ``need`` (run, step and t are not
+    stored columns: they come from the block's segments)."""
+    stored_wanted: set[str] = set()
+    for name in need:
+        stored_wanted |= {name} | _NEEDS.get(name, set())
+    if stored_wanted & set(_DERIVED_ROW) - {"x_e", "y_e"} or need & set(_DERIVED_ROW):
+        # derive_ideal reads every input of every derived column
+        stored_wanted |= {"x", "y", "waypoint", "v_cmd", "omega_cmd"}
+    return frozenset(stored_wanted - {"run", "step", "t"})
+
+
+def _run_and_step(
+    path: str,
+    seg_run: np.ndarray,
+    seg_first: np.ndarray,
+    seg_rows: np.ndarray,
+    stride: int,
+    n: int,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A block's (n,) int64 steps, and its run and step columns (uint32), from its segments
+    (segment j: ``seg_rows[j]`` rows of run ``seg_run[j]`` from step ``seg_first[j]``, every
+    ``stride``-th step)."""
+    run = np.repeat(seg_run, seg_rows)
+    offsets = np.arange(n, dtype=np.int64) - np.repeat(np.cumsum(seg_rows) - seg_rows, seg_rows)
+    step = np.repeat(seg_first, seg_rows) + offsets * stride
+    if step.size and (step.max() >= 1 << 32 or run.max() >= 1 << 32):
+        raise LogError(f"{path}: corrupted: a trace message's steps are out of range")
+    return step, {"run": run.astype(np.uint32), "step": step.astype(np.uint32)}
+
+
+def _table_rows(path: str, tables: _RunTables, seg_run: np.ndarray) -> np.ndarray:
+    """The (S,) rows of ``tables`` of a block's segments' runs; every run must have one."""
+    rows_ = np.array([tables.row_of.get(int(r), -1) for r in seg_run], np.int64)
+    if (rows_ < 0).any():
+        bad = int(seg_run[rows_ < 0][0])
+        raise LogError(
+            f"{path}: corrupted: trace rows of run {bad}, which has no {schemas.TOPIC_RUN} message"
+        )
+    return rows_
+
+
+def _derive_columns(
+    path: str,
+    tables: _RunTables,
+    state: np.ndarray,
+    rows_: np.ndarray,
+    seg_first: np.ndarray,
+    seg_rows: np.ndarray,
+    stride: int,
+    n: int,
+    cols: dict[str, np.ndarray],
+    todo: list[str],
+    out: dict[str, np.ndarray],
+) -> None:
+    """Recompute a block's derived columns ``todo`` (ideal model only) into ``out``:
+    :func:`wpsim.logs.codec.derive_ideal`, continuing each run's heading vector in ``state``;
+    x_e, y_e and theta_e are NaN (null) where it cannot be replayed (decimated trace, a gap)."""
+    k = _derivation_inputs(path, tables, rows_, seg_rows, cols, todo, n)
+    want = np.zeros(codec.N_DERIVED, np.bool_)
+    for c in todo:
+        if c == "theta_e":
+            want[codec.D_XE] = want[codec.D_YE] = True
+        else:
+            want[_DERIVED_ROW[c]] = True
+    if stride > 1:  # the heading vector cannot be replayed across skipped steps
+        want[codec.D_XE] = want[codec.D_YE] = False
+    derived = np.empty((codec.N_DERIVED, n))
+    valid = np.ones(n, np.bool_)
+    codec.derive_ideal(
+        rows_,
+        seg_first,
+        seg_rows,
+        cols["x"],
+        cols["y"],
+        k,
+        cols["v_cmd"],
+        cols["omega_cmd"],
+        tables.xy,
+        tables.seg_cos,
+        tables.seg_sin,
+        tables.par,
+        tables.coefs,
+        tables.n_coefs,
+        tables.coef_row,
+        state,
+        want,
+        derived,
+        valid,
+    )
+    for c in todo:
+        if c == "theta_e":
+            xe = cols["x_e"] if "x_e" in cols and cols["x_e"].size == n else derived[codec.D_XE]
+            ye = cols["y_e"] if "y_e" in cols and cols["y_e"].size == n else derived[codec.D_YE]
+            from wpsim.errors import heading_error
+
+            with np.errstate(invalid="ignore"):
+                out[c] = heading_error(xe, ye)
+        elif want[_DERIVED_ROW[c]]:
+            out[c] = derived[_DERIVED_ROW[c]]
+        else:
+            out[c] = np.full(n, np.nan)
+            valid[:] = False
+    if not valid.all():
+        for c in ("x_e", "y_e", "theta_e"):
+            if c in out and c in todo:
+                out[c] = _with_nulls(out[c], valid)
+
+
+def _derivation_inputs(
+    path: str,
+    tables: _RunTables,
+    rows_: np.ndarray,
+    seg_rows: np.ndarray,
+    cols: dict[str, np.ndarray],
+    todo: list[str],
+    n: int,
+) -> np.ndarray:
+    """Check that a block's derived columns can be recomputed (ideal-model runs, every input
+    column stored, waypoint indices on the runs' polylines); returns the (n,) int64 waypoints."""
+    if any(tables.model[p] != schemas.IDEAL for p in rows_.tolist()):
+        raise LogError(
+            f"{path}: the trace of a run of robot model "
+            f"{tables.model[int(rows_[0])]!r} lacks {', '.join(todo)}, which wpsim "
+            "recomputes only for the ideal model"
+        )
+    missing = [
+        c
+        for c in ("x", "y", "waypoint", "v_cmd", "omega_cmd")
+        if c not in cols or cols[c].size != n
+    ]
+    if missing:
+        raise LogError(f"{path}: corrupted: a trace message lacks {', '.join(missing)}")
+    k = cols["waypoint"].astype(np.int64)
+    if k.size and ((k < 0).any() or (k >= np.repeat(tables.count[rows_], seg_rows)).any()):
+        raise LogError(
+            f"{path}: corrupted: a trace message has waypoint indices past its runs' polylines"
+        )
+    return k
+
+
+def _block_frame(
+    order: list[str],
+    schema: dict[str, pl.DataType],
+    out: dict[str, np.ndarray],
+    cols: dict[str, np.ndarray],
+    n: int,
+) -> pl.DataFrame:
+    """A block's frame: the columns ``order`` from ``out`` (computed) or ``cols`` (stored), cast
+    to ``schema``; all null where the block lacks one."""
+    series = []
+    for name in order:
+        arr = out.get(name, cols.get(name))
+        if arr is None or (isinstance(arr, np.ndarray) and arr.size != n):
+            series.append(pl.Series(name, [None] * n, dtype=schema[name]))
+        elif isinstance(arr, pl.Series):
+            series.append(arr.alias(name))
+        else:
+            series.append(pl.Series(name, arr).cast(schema[name]))
+    return pl.DataFrame(series)
 
 
 def _with_nulls(values: np.ndarray, valid: np.ndarray) -> pl.Series:
