@@ -413,6 +413,104 @@ def _hist_bin(a):
     return min(max(b - HIST_BASE, 0), N_HIST - 1)
 
 
+# The open leg of a slot, kept in locals while a segment is added (as tuples, to pass them to
+# the helpers below, which numba inlines): ``sums`` (Σ|T|, ΣT², max |T|, Σ|v − v_r|, Σ|Δω|, ω of
+# the last sample), the float accumulators in ``acc``'s row order; ``counts`` (has a previous
+# sample, saturated samples, lowest and highest histogram bin used).
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _limits(par):
+    """(v_r, v_min, v_max, ω_max, a_v, a_ω, b_v, b_ω, wheel max) of ``par`` (N_PAR,)."""
+    return (
+        par[st.P_V_R],
+        par[st.P_V_MIN],
+        par[st.P_V_MAX],
+        par[st.P_W_MAX],
+        par[st.P_A_V],
+        par[st.P_A_W],
+        par[st.P_B_V],
+        par[st.P_B_W],
+        par[st.P_WHEEL_MAX],
+    )
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _slot_sums(acc, slot):
+    """The slot's ``sums``."""
+    return (
+        acc[slot, A_SUM_T],
+        acc[slot, A_SUM_SQ],
+        acc[slot, A_MAX_T],
+        acc[slot, A_SUM_DV],
+        acc[slot, A_EFFORT],
+        acc[slot, A_W_PREV],
+    )
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _slot_counts(iacc, slot):
+    """The slot's (leg, samples, last step, ``counts``)."""
+    counts = (iacc[slot, I_HAS_PREV], iacc[slot, I_SAT], iacc[slot, I_HLO], iacc[slot, I_HHI])
+    return iacc[slot, I_LEG], iacc[slot, I_SAMPLES], iacc[slot, I_LAST], counts
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _store_slot(acc, iacc, slot, sums, samples, last, counts):
+    """Write the open leg's sums and counts back to the slot (what :func:`_close_leg` reads;
+    not ω of the last sample, the leg index nor has-a-previous-sample)."""
+    acc[slot, A_SUM_T] = sums[0]
+    acc[slot, A_SUM_SQ] = sums[1]
+    acc[slot, A_MAX_T] = sums[2]
+    acc[slot, A_SUM_DV] = sums[3]
+    acc[slot, A_EFFORT] = sums[4]
+    iacc[slot, I_SAMPLES] = samples
+    iacc[slot, I_SAT] = counts[1]
+    iacc[slot, I_HLO] = counts[2]
+    iacc[slot, I_HHI] = counts[3]
+    iacc[slot, I_LAST] = last
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _add_rows(rows, j, stop, given, ideal, wpt, lim, hist, slot, sums, counts):
+    """Add the rows ``order[j:stop]`` of one leg, in step order, to ``sums`` and ``counts`` and
+    the slot's histogram; returns the new (sums, counts). ``rows`` is (order, x, y, v_cmd,
+    ω_cmd), ``given`` (T, v, ω) given (not ideal), ``wpt`` the active waypoint (x, y, cos φ,
+    sin φ) (ideal), ``lim`` from :func:`_limits`."""
+    order, x, y, v_cmd, w_cmd = rows
+    given_cross, given_v, given_w = given
+    wx, wy, cphi, sphi = wpt
+    v_r, v_min, v_max, w_max, a_v, a_w, b_v, b_w, wheel_max = lim
+    sum_t, sum_sq, max_t, sum_dv, effort, w_prev = sums
+    has_prev, sat, hlo, hhi = counts
+    for jj in range(j, stop):
+        i = order[jj]
+        v_c, w_c = st.soft_limits(v_cmd[i], w_cmd[i], v_min, v_max, w_max)
+        v, w, _wr, _wl, clipped = st.wheels(v_c, w_c, a_v, a_w, b_v, b_w, wheel_max)
+        if ideal:
+            c = cphi * (wy - y[i]) - sphi * (wx - x[i])  # eq. 9, as the kernel
+        else:
+            c = given_cross[i]
+            v = given_v[i]
+            w = given_w[i]
+        if v_c != v_cmd[i] or w_c != w_cmd[i] or clipped:
+            sat += 1
+        a = abs(c)
+        sum_t += a
+        sum_sq += c * c
+        max_t = max(max_t, a)
+        sum_dv += abs(v - v_r)
+        if has_prev:
+            effort += abs(w - w_prev)
+        w_prev = w
+        has_prev = 1
+        b = _hist_bin(a)
+        hist[slot, b] += 1
+        hlo = min(hlo, b)
+        hhi = max(hhi, b)
+    return (sum_t, sum_sq, max_t, sum_dv, effort, w_prev), (has_prev, sat, hlo, hhi)
+
+
 @numba.njit(cache=True, nogil=True)
 def accumulate_legs(
     order,
@@ -458,56 +556,28 @@ def accumulate_legs(
     n_legs = 0
     n_pairs = 0
     ideal = given_cross.shape[0] == 0
-    v_r = par[st.P_V_R]
-    v_min = par[st.P_V_MIN]
-    v_max = par[st.P_V_MAX]
-    w_max = par[st.P_W_MAX]
-    a_v = par[st.P_A_V]
-    a_w = par[st.P_A_W]
-    b_v = par[st.P_B_V]
-    b_w = par[st.P_B_W]
-    wheel_max = par[st.P_WHEEL_MAX]
+    lim = _limits(par)
+    rows = (order, x, y, v_cmd, w_cmd)
+    given = (given_cross, given_v, given_w)
     for s in range(seg_slot.shape[0]):
         slot = seg_slot[s]
         run_id = seg_run[s]
         p = seg_lane[s]
-        sum_t = acc[slot, A_SUM_T]
-        sum_sq = acc[slot, A_SUM_SQ]
-        max_t = acc[slot, A_MAX_T]
-        sum_dv = acc[slot, A_SUM_DV]
-        effort = acc[slot, A_EFFORT]
-        w_prev = acc[slot, A_W_PREV]
-        leg_cur = iacc[slot, I_LEG]
-        samples = iacc[slot, I_SAMPLES]
-        sat = iacc[slot, I_SAT]
-        has_prev = iacc[slot, I_HAS_PREV]
-        hlo = iacc[slot, I_HLO]
-        hhi = iacc[slot, I_HHI]
-        last = iacc[slot, I_LAST]
+        sums = _slot_sums(acc, slot)
+        leg_cur, samples, last, counts = _slot_counts(iacc, slot)
         j = seg_start[s]
         end = seg_start[s + 1]
         while j < end:
             kk = k[order[j]]
             leg = kk - 1
             if samples > 0 and leg != leg_cur:
-                acc[slot, A_SUM_T] = sum_t
-                acc[slot, A_SUM_SQ] = sum_sq
-                acc[slot, A_MAX_T] = max_t
-                acc[slot, A_SUM_DV] = sum_dv
-                acc[slot, A_EFFORT] = effort
-                iacc[slot, I_SAMPLES] = samples
-                iacc[slot, I_SAT] = sat
-                iacc[slot, I_HLO] = hlo
-                iacc[slot, I_HHI] = hhi
-                iacc[slot, I_LAST] = last
+                _store_slot(acc, iacc, slot, sums, samples, last, counts)
                 legs_f, legs_i, n_legs, pairs, n_pairs = _close_leg(
                     slot, run_id, acc, iacc, hist, legs_f, legs_i, n_legs, pairs, n_pairs
                 )
-                sum_t = sum_sq = max_t = sum_dv = effort = 0.0
+                sums = (0.0, 0.0, 0.0, 0.0, 0.0, sums[5])  # ω of the last sample is kept
                 samples = 0
-                sat = 0
-                hlo = N_HIST
-                hhi = -1
+                counts = (counts[0], 0, N_HIST, -1)  # has_prev is kept
             if samples == 0:
                 leg_cur = leg
                 iacc[slot, I_LEG] = leg
@@ -515,56 +585,21 @@ def accumulate_legs(
             stop = j
             while stop < end and k[order[stop]] == kk:
                 stop += 1
-            wx = wy = cphi = sphi = 0.0
+            wpt = (0.0, 0.0, 0.0, 0.0)
             if ideal:
                 if kk < 0 or kk >= count[p]:  # not a waypoint of the run's polyline
                     return legs_f, legs_i, -1, pairs, n_pairs
-                wx = xy[p, kk, 0]
-                wy = xy[p, kk, 1]
-                cphi = seg_cos[p, kk]
-                sphi = seg_sin[p, kk]
-            # the rows [j, stop) of one leg: sums in locals, sample by sample
-            for jj in range(j, stop):
-                i = order[jj]
-                v_c, w_c = st.soft_limits(v_cmd[i], w_cmd[i], v_min, v_max, w_max)
-                v, w, _wr, _wl, clipped = st.wheels(v_c, w_c, a_v, a_w, b_v, b_w, wheel_max)
-                if ideal:
-                    c = cphi * (wy - y[i]) - sphi * (wx - x[i])  # eq. 9, as the kernel
-                else:
-                    c = given_cross[i]
-                    v = given_v[i]
-                    w = given_w[i]
-                if v_c != v_cmd[i] or w_c != w_cmd[i] or clipped:
-                    sat += 1
-                a = abs(c)
-                sum_t += a
-                sum_sq += c * c
-                max_t = max(max_t, a)
-                sum_dv += abs(v - v_r)
-                if has_prev:
-                    effort += abs(w - w_prev)
-                w_prev = w
-                has_prev = 1
-                b = _hist_bin(a)
-                hist[slot, b] += 1
-                hlo = min(hlo, b)
-                hhi = max(hhi, b)
+                wpt = (xy[p, kk, 0], xy[p, kk, 1], seg_cos[p, kk], seg_sin[p, kk])
+            sums, counts = _add_rows(
+                rows, j, stop, given, ideal, wpt, lim, hist, slot, sums, counts
+            )
             samples += stop - j
             last = step[order[stop - 1]]
             j = stop
-        acc[slot, A_SUM_T] = sum_t
-        acc[slot, A_SUM_SQ] = sum_sq
-        acc[slot, A_MAX_T] = max_t
-        acc[slot, A_SUM_DV] = sum_dv
-        acc[slot, A_EFFORT] = effort
-        acc[slot, A_W_PREV] = w_prev
+        _store_slot(acc, iacc, slot, sums, samples, last, counts)
+        acc[slot, A_W_PREV] = sums[5]
         iacc[slot, I_LEG] = leg_cur
-        iacc[slot, I_SAMPLES] = samples
-        iacc[slot, I_SAT] = sat
-        iacc[slot, I_HAS_PREV] = has_prev
-        iacc[slot, I_HLO] = hlo
-        iacc[slot, I_HHI] = hhi
-        iacc[slot, I_LAST] = last
+        iacc[slot, I_HAS_PREV] = counts[0]
     return legs_f, legs_i, n_legs, pairs, n_pairs
 
 
