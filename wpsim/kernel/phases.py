@@ -333,15 +333,74 @@ def after(
     Returns ``ST_ERROR`` (lane in ``ctl[CTL_ERR_LANE]``, nothing changed) if a running lane's
     command is not finite, else ``ST_IDLE``. The caller makes room in the trace buffer and the
     buffer of completed runs (``done``) for m rows first."""
-    m = ctl[CTL_M]
+    bad = _first_bad_command(dead, ctl[CTL_M], v_cmd, w_cmd)
+    if bad >= 0:
+        errv[0] = v_cmd[bad]
+        errv[1] = w_cmd[bad]
+        ctl[CTL_ERR_LANE] = bad
+        return ST_ERROR
+    n_dead = _step_lanes(
+        fs,
+        ints,
+        dead,
+        ctl,
+        v_cmd,
+        w_cmd,
+        tf,
+        xy,
+        seg_cos,
+        seg_sin,
+        par,
+        out_f,
+        out_i,
+        done,
+        tr_f,
+        tr_i,
+    )
+    end_of_tick(
+        fs,
+        ints,
+        mem,
+        glane,
+        dead,
+        ctl,
+        n_dead,
+        queue,
+        prow,
+        x0,
+        y0,
+        th0,
+        c0,
+        s0,
+        nlim,
+        gains,
+        xy,
+        seg_cos,
+        seg_sin,
+        count,
+    )
+    return ST_IDLE
+
+
+@numba.njit(inline="always")
+def _first_bad_command(dead, m, v_cmd, w_cmd):
+    """The first running lane of [0, m) whose command is not finite, or −1."""
     for lane in range(m):
         if dead[lane]:
             continue
         if not (math.isfinite(v_cmd[lane]) and math.isfinite(w_cmd[lane])):
-            errv[0] = v_cmd[lane]
-            errv[1] = w_cmd[lane]
-            ctl[CTL_ERR_LANE] = lane
-            return ST_ERROR
+            return lane
+    return -1
+
+
+@numba.njit
+def _step_lanes(
+    fs, ints, dead, ctl, v_cmd, w_cmd, tf, xy, seg_cos, seg_sin, par, out_f, out_i, done, tr_f, tr_i
+):
+    """Stages 4–7 of the running lanes of [0, m) with the commands (v_cmd, w_cmd): limits,
+    wheels, metric sums (and safety metrics), a trace row, the end of a finished run (into
+    ``out_f``/``out_i`` and ``done``), the posture update. Returns the lanes dead after it."""
+    m = ctl[CTL_M]
     dt = par[P_DT]
     half_dt = par[P_HALF_DT]
     v_min = par[P_V_MIN]
@@ -380,21 +439,9 @@ def after(
         x = fs[lane, X]
         y = fs[lane, Y]
         if tracing:
-            tr_f[T_X, tr_n] = x
-            tr_f[T_Y, tr_n] = y
-            tr_f[T_TH, tr_n] = fs[lane, TH]
-            tr_f[T_V_CMD, tr_n] = vc
-            tr_f[T_W_CMD, tr_n] = wc
-            tr_f[T_V, tr_n] = v
-            tr_f[T_W, tr_n] = w
-            tr_f[T_WR, tr_n] = wr
-            tr_f[T_WL, tr_n] = wl
-            tr_f[T_XE, tr_n] = tf[E_XE, lane]
-            tr_f[T_YE, tr_n] = tf[E_YE, lane]
-            tr_f[T_CROSS, tr_n] = cross
-            tr_i[T_RUN, tr_n] = ints[lane, RUN]
-            tr_i[T_STEP, tr_n] = step
-            tr_i[T_WAYPOINT, tr_n] = ints[lane, K]
+            _trace_row(
+                tr_f, tr_i, tr_n, fs, ints, tf, lane, step, x, y, vc, wc, v, w, wr, wl, cross
+            )
             tr_n += 1
         # end of run: arrived, or the step limit
         arrived = ints[lane, ARRIVED] != 0
@@ -420,29 +467,28 @@ def after(
         ints[lane, STEP] = step
     ctl[CTL_TRACE_N] = tr_n
     ctl[CTL_DONE_N] = done_n
-    end_of_tick(
-        fs,
-        ints,
-        mem,
-        glane,
-        dead,
-        ctl,
-        n_dead,
-        queue,
-        prow,
-        x0,
-        y0,
-        th0,
-        c0,
-        s0,
-        nlim,
-        gains,
-        xy,
-        seg_cos,
-        seg_sin,
-        count,
-    )
-    return ST_IDLE
+    return n_dead
+
+
+@numba.njit(inline="always")
+def _trace_row(tr_f, tr_i, tr_n, fs, ints, tf, lane, step, x, y, vc, wc, v, w, wr, wl, cross):
+    """Write the lane's trace row ``tr_n``: pose, commands, applied v and ω, wheel speeds
+    (eq. 5), errors (eq. 3, 9), run, step and active waypoint."""
+    tr_f[T_X, tr_n] = x
+    tr_f[T_Y, tr_n] = y
+    tr_f[T_TH, tr_n] = fs[lane, TH]
+    tr_f[T_V_CMD, tr_n] = vc
+    tr_f[T_W_CMD, tr_n] = wc
+    tr_f[T_V, tr_n] = v
+    tr_f[T_W, tr_n] = w
+    tr_f[T_WR, tr_n] = wr
+    tr_f[T_WL, tr_n] = wl
+    tr_f[T_XE, tr_n] = tf[E_XE, lane]
+    tr_f[T_YE, tr_n] = tf[E_YE, lane]
+    tr_f[T_CROSS, tr_n] = cross
+    tr_i[T_RUN, tr_n] = ints[lane, RUN]
+    tr_i[T_STEP, tr_n] = step
+    tr_i[T_WAYPOINT, tr_n] = ints[lane, K]
 
 
 @numba.njit
