@@ -32,9 +32,7 @@ v_ref                  Float64         v_r, mm/s
 (metrics)              see wpsim.metrics.METRIC_COLUMNS; null for an incomplete run;
                                        time_to_goal null when the robot did not arrive
 complete               Boolean         the run's metrics message is in the file
-=====================  ==============  =========================================================
-
-log_start, log_end      Int64           the run's window on the log's time line, ns (its step 0
+log_start, log_end     Int64           the run's window on the log's time line, ns (its step 0
                                        and its last step n; null for an incomplete run)
 robot_model            String          ideal (the paper's model), or another model's name
 wheel_diameter, …      Float64         the robot (mm, mm/s, rad/s): what the derived trace
@@ -42,6 +40,7 @@ wheel_diameter, …      Float64         the robot (mm, mm/s, rad/s): what the d
 robot_json             String          every parameter of the robot, and for a model other
                                        than ideal under "realism" every parameter of
                                        wpsim.realism.Realism with its noise_seed (JSON)
+=====================  ==============  =========================================================
 
 Trace table (:meth:`Log.trace`, one row per robot per logged step, block by block in logged
 order, within a block by run, then step). Only the *primary* columns are stored (see
