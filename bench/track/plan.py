@@ -46,13 +46,13 @@ class PlanError(ValueError):
 #: The bench session's own options (everything else goes to pytest), with their help.
 OWN_OPTIONS = {
     "--compare": "--compare[=RUN]: gate against the saved runs (up to RUN)",
-    "--no-save": "do not save the run",
+    "--no-save": "--no-save: do not save the run",
     "--machine": "--machine=NAME: the machine's name instead of its hardware key",
     "--floor": "--floor=PERCENT: the gate's smallest change flagged",
     "--min-seconds": "--min-seconds=S: the gate's shortest gated baseline minimum",
     "--min-rounds": "--min-rounds=N: the gate's fewest gated rounds",
-    "--gate-verbose": "list the checks that are not gated too",
-    "--wall-time": "time wall-clock seconds instead of CPU seconds",
+    "--gate-verbose": "--gate-verbose: list the checks that are not gated too",
+    "--wall-time": "--wall-time: time wall-clock seconds instead of CPU seconds",
 }
 _OWN_VALUED = ("--machine", "--floor", "--min-seconds", "--min-rounds")
 
