@@ -7,4 +7,11 @@ mm/s and rad/s, time in s, unless a docstring says otherwise.
 
 from __future__ import annotations
 
+import os
+
+# Results must not depend on the CPU (issue 22): numba's SVML (Intel's vector maths, used when
+# the icc_rt package is installed) would vectorise the compiled loops of wpsim.kernel.fmath and
+# round differently from libm's scalar functions. Set before numba is first imported.
+os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")
+
 __version__ = "0.1.0"

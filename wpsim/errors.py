@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wpsim._types import F64
+from wpsim.kernel import fmath
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,7 +80,7 @@ class TrackingError:
 
 def heading_error(x_e: F64, y_e: F64) -> F64:
     """θ_e = atan2(y_e, x_e) wrapped to [−π, π) (eq. 3, 4: equal to θ_wk − θ wrapped), rad."""
-    theta_e = np.arctan2(y_e, x_e)
+    theta_e = fmath.arctan2(y_e, x_e)
     return np.where(theta_e == np.pi, -np.pi, theta_e)
 
 
@@ -87,8 +88,8 @@ def posture_error(x: F64, y: F64, heading: F64, x_w: F64, y_w: F64) -> tuple[F64
     """Eq. 3 and 4: posture error (x_e mm, y_e mm, θ_e rad in [−π, π)) of robots at (x, y, θ)
     with respect to waypoint (x_w, y_w). θ_wk uses atan2 (four quadrants)."""
     dx, dy = x_w - x, y_w - y
-    c, s = np.cos(heading), np.sin(heading)
-    theta_w = np.arctan2(dy, dx)  # eq. 4
+    c, s = fmath.cos(heading), fmath.sin(heading)
+    theta_w = fmath.arctan2(dy, dx)  # eq. 4
     theta_e = (theta_w - heading + np.pi) % (2 * np.pi) - np.pi
     return c * dx + s * dy, -s * dx + c * dy, theta_e
 
@@ -96,4 +97,4 @@ def posture_error(x: F64, y: F64, heading: F64, x_w: F64, y_w: F64) -> tuple[F64
 def cross_track_error(x: F64, y: F64, x_w: F64, y_w: F64, phi: F64) -> F64:
     """Eq. 9: T = sin φ (x − x_wk) − cos φ (y − y_wk), mm, with φ the direction of the segment
     from waypoint k−1 to waypoint k (eq. 10, rad)."""
-    return np.sin(phi) * (x - x_w) - np.cos(phi) * (y - y_w)
+    return fmath.sin(phi) * (x - x_w) - fmath.cos(phi) * (y - y_w)

@@ -40,6 +40,7 @@ from wpsim import defaults, paths
 from wpsim._types import F64
 from wpsim.controllers import CrossTrack, Standard
 from wpsim.errors import Pose
+from wpsim.kernel import fmath
 from wpsim.paths import PathBatch, Polyline
 from wpsim.robot import PAPER, Robot
 from wpsim.sim import SimSettings, simulate
@@ -515,7 +516,7 @@ def _simulate_cells(
     batch = PathBatch.from_polylines(polylines)
     n_off = offsets.shape[0]
     rows = np.repeat(np.arange(len(polylines)), n_off)
-    heading0 = np.arctan2(batch.seg_sin[rows, 1], batch.seg_cos[rows, 1])
+    heading0 = fmath.arctan2(batch.seg_sin[rows, 1], batch.seg_cos[rows, 1])
     lane_offset = np.tile(offsets, len(polylines))  # as given; heading0 + offset rounds
     start = Pose(batch.xy[rows, 0, 0].copy(), batch.xy[rows, 0, 1].copy(), heading0 + lane_offset)
     frames = []

@@ -16,6 +16,7 @@ import numpy as np
 
 from wpsim import defaults
 from wpsim._types import F64, I64
+from wpsim.kernel import fmath
 
 
 def wrap_angle(a: F64) -> F64:
@@ -70,12 +71,12 @@ class Polyline:
     def segment_headings(self) -> F64:
         """(M−1,) direction φ of each segment k→k+1 (eq. 10 with atan2), rad."""
         d = np.diff(self.waypoints, axis=0)
-        return np.arctan2(d[:, 1], d[:, 0])
+        return fmath.arctan2(d[:, 1], d[:, 0])
 
     @property
     def segment_lengths(self) -> F64:
         """(M−1,) segment lengths, mm."""
-        return np.hypot(*np.diff(self.waypoints, axis=0).T)
+        return fmath.hypot(*np.diff(self.waypoints, axis=0).T)
 
     @property
     def length(self) -> float:
@@ -134,7 +135,7 @@ class PathBatch:
             xy[i, k:] = p.waypoints[-1]
             count[i] = k
         d = np.diff(xy, axis=1)
-        norm = np.hypot(d[..., 0], d[..., 1])
+        norm = fmath.hypot(d[..., 0], d[..., 1])
         norm[norm == 0] = 1.0  # padding: direction is never used there
         seg_cos = np.empty((n, m))
         seg_sin = np.empty((n, m))
@@ -257,7 +258,7 @@ def random_polylines(
         turns = np.radians(rng.uniform(*spec.turn_deg, size=m - 2))
         turns *= rng.choice(np.array([-1.0, 1.0]), size=m - 2)
         heading = np.concatenate([[0.0], np.cumsum(turns)])
-        steps = lengths[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+        steps = lengths[:, None] * np.stack([fmath.cos(heading), fmath.sin(heading)], axis=1)
         wp = np.vstack([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
         out.append(Polyline(wp, name=f"random-{i}"))
     return out

@@ -50,7 +50,7 @@ from wpsim import defaults
 from wpsim._types import F64, I64
 from wpsim.controllers.base import Controller, Reference
 from wpsim.errors import Pose, TrackingError, heading_error
-from wpsim.kernel import build, engine
+from wpsim.kernel import build, engine, fmath
 from wpsim.kernel import stages as st
 from wpsim.kernel.phases import (
     E_CH,
@@ -408,7 +408,7 @@ def simulate(
     if start is None:
         x0 = batch.xy[rows, 0, 0].copy()
         y0 = batch.xy[rows, 0, 1].copy()
-        th0 = np.arctan2(batch.seg_sin[rows, 1], batch.seg_cos[rows, 1])
+        th0 = fmath.arctan2(batch.seg_sin[rows, 1], batch.seg_cos[rows, 1])
     else:
         x0, y0, th0 = start.x.copy(), start.y.copy(), start.heading.copy()
     n_limit = settings.step_limits(batch.length, robot)[rows]
@@ -484,8 +484,8 @@ def simulate(
         x0=np.ascontiguousarray(x0, dtype=np.float64),
         y0=np.ascontiguousarray(y0, dtype=np.float64),
         th0=np.ascontiguousarray(th0, dtype=np.float64),
-        c0=np.cos(th0),
-        s0=np.sin(th0),
+        c0=fmath.cos(th0),
+        s0=fmath.sin(th0),
         nlim=np.ascontiguousarray(n_limit, dtype=np.int64),
         gains=g,
         par=par,

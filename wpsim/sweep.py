@@ -50,6 +50,7 @@ from wpsim import budget, configfile, controllers, defaults, distributed, paths
 from wpsim.controllers import compiled_law
 from wpsim.errors import Pose
 from wpsim.kernel import engine as kernel
+from wpsim.kernel import fmath
 from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.logs import robot_fields
 from wpsim.logs.mcapio import ZSTD_LEVEL
@@ -1127,7 +1128,7 @@ def _simulate_batch(
     settings = config.settings(dt, group[0].tolerance)
     polys = [r.polyline for r in group]
     pb = PathBatch.from_polylines(polys)
-    heading = np.arctan2(pb.seg_sin[:, 1], pb.seg_cos[:, 1])
+    heading = fmath.arctan2(pb.seg_sin[:, 1], pb.seg_cos[:, 1])
     offsets = np.array([r.heading_offset for r in group])
     heading = heading + offsets  # exact for an offset of 0
     start = Pose(pb.xy[:, 0, 0].copy(), pb.xy[:, 0, 1].copy(), heading)

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from wpsim.kernel import fmath
 from wpsim.logs import protobuf as pb
 
 POSES_IN_FRAME = "foxglove.PosesInFrame"
@@ -130,8 +131,8 @@ class PoseEncoder:
         rec["y"] = y_mm * MM
         half = 0.5 * heading
         with np.errstate(invalid="ignore"):  # a non-finite heading gives a NaN quaternion
-            rec["qz"] = np.sin(half)
-            rec["qw"] = np.cos(half)
+            rec["qz"] = fmath.sin(half)
+            rec["qw"] = fmath.cos(half)
         head = _timestamp(1, t_ns) + pb.field_string(2, FRAME)
         return head + rec.tobytes()
 
@@ -153,8 +154,8 @@ class PoseEncoder:
         rec["y"] = y_mm * MM
         half = 0.5 * heading
         with np.errstate(invalid="ignore"):
-            rec["qz"] = np.sin(half)
-            rec["qw"] = np.cos(half)
+            rec["qz"] = fmath.sin(half)
+            rec["qw"] = fmath.cos(half)
         data = rec.tobytes()
         size = _POSE_DTYPE.itemsize
         frame = pb.field_string(2, FRAME)

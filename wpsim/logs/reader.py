@@ -84,6 +84,7 @@ import numpy as np
 import polars as pl
 import zstandard
 
+from wpsim.kernel import fmath
 from wpsim.logs import codec, foxglove, schemas
 from wpsim.logs import protobuf as pb
 from wpsim.logs.mcapio import (
@@ -621,8 +622,8 @@ class _RunTables:
             self.n_coefs[i] = t.shape[0]
         self.coef_row = np.array(coef_row, dtype=np.int64)
         th0 = np.array([float(infos[r]["start_heading"]) for r in ids.tolist()])  # type: ignore[arg-type]
-        self.c0 = np.cos(th0)  # as the simulator computes them: numpy, on the array
-        self.s0 = np.sin(th0)
+        self.c0 = fmath.cos(th0)  # as the simulator computes them (libm, every CPU alike)
+        self.s0 = fmath.sin(th0)
 
     def state(self) -> np.ndarray:
         """(P, 3) replay state of every run at its step 0."""

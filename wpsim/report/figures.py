@@ -30,6 +30,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from wpsim.kernel import fmath
+
 __all__ = [
     "CONTROLLER_COLORS",
     "color",
@@ -508,7 +510,7 @@ def corner_zoom(
     for frame in traces.values():
         x, y = _xy(frame, "x", "y")
         xy = np.column_stack([x, y])
-        pts.append(xy[np.hypot(*(xy - c).T) <= radius])
+        pts.append(xy[fmath.hypot(*(xy - c).T) <= radius])
     allp = np.concatenate(pts)
     lo, hi = allp.min(axis=0), allp.max(axis=0)
     mid = (lo + hi) / 2

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from wpsim.kernel import fmath
+
 __all__ = [
     "ci_text",
     "gain_list",
@@ -88,7 +90,7 @@ def settings_text(runs: pl.DataFrame) -> str:
 def geometry_text(row: dict[str, Any]) -> str:
     """ "turn-90: 500 + 500 mm, turn +90° (+ = left)": the segments and turns of one run."""
     x, y = np.asarray(row["waypoints_x"]), np.asarray(row["waypoints_y"])
-    seg = np.hypot(np.diff(x), np.diff(y))
+    seg = fmath.hypot(np.diff(x), np.diff(y))
     turns = np.degrees(np.asarray(row["turn_angles"], dtype=np.float64))
     if seg.size <= 3:
         segs = " + ".join(f"{s:.0f}" for s in seg) + " mm"

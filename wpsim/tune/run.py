@@ -48,6 +48,7 @@ import numpy as np
 
 from wpsim._types import F64, I64
 from wpsim.controllers import Controller, get
+from wpsim.kernel import fmath
 from wpsim.progress import Progress
 from wpsim.sim import SimSettings
 from wpsim.textformat import text_table
@@ -707,8 +708,8 @@ def compare_fronts(
     scale = np.concatenate(pair).max(axis=0)
     scale = np.where(scale > 0, scale, 1.0)
     hv = np.array([hypervolume_2d(F / scale, HV_REFERENCE) for F in pair])
-    dist = [np.hypot(F[:, 0], F[:, 1]) for F in pair]
-    d_a = np.array([float(np.hypot(*r.a_objectives)) for r in (first, second)])
+    dist = [fmath.hypot(F[:, 0], F[:, 1]) for F in pair]
+    d_a = np.array([float(fmath.hypot(*r.a_objectives)) for r in (first, second)])
     cov = np.array([_coverage(pair[0], pair[1]), _coverage(pair[1], pair[0])])
     return FrontComparison(
         names=(first.controller, second.controller),

@@ -1,0 +1,105 @@
+"""Issue 22: no result depends on the CPU's SIMD features.
+
+numpy chooses its ``arctan2``/``sin``/``cos``/… implementation by the CPU at run time (AVX-512
+or not), and the two round differently; the kernel calls libm's scalar functions. So every
+value on a result path comes from :mod:`wpsim.kernel.fmath` (libm, one value at a time) or
+from the kernel. The first test makes numpy's elementary functions raise while the simulator,
+the trace derivation, a log and its reader run: a result path that still calls one fails here,
+on any machine, instead of only on a machine with other SIMD features. The second checks that
+``fmath`` gives libm's bits (Python's ``math`` calls the same libm functions).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import math
+
+import numpy as np
+import pytest
+
+from wpsim import paths
+from wpsim.controllers import get
+from wpsim.kernel import fmath
+from wpsim.sim import simulate
+
+#: numpy's functions whose SIMD paths differ between CPUs.
+SIMD_DEPENDENT = (
+    "arctan2",
+    "arctan",
+    "arcsin",
+    "arccos",
+    "sin",
+    "cos",
+    "tan",
+    "hypot",
+    "exp",
+    "expm1",
+    "log",
+    "log1p",
+    "log2",
+    "log10",
+    "power",
+    "sinh",
+    "cosh",
+    "tanh",
+)
+
+
+def _refuse(name: str):
+    def call(*args: object, **kwargs: object) -> None:
+        raise AssertionError(f"np.{name} on a result path (its bits depend on the CPU)")
+
+    return call
+
+
+def _results(tmp_path, robot_model: str, tag: str) -> dict[str, object]:
+    """A simulation with its trace, and a sweep's log read back (runs and derived trace)."""
+    from wpsim.logs import open_log
+    from wpsim.sweep import SweepConfig, run_sweep
+
+    polys = [*paths.paper_scenarios(), *paths.random_polylines(3, np.random.default_rng(3))]
+    res = simulate(polys, get("new"), trace=True, robot_model=robot_model)
+    assert res.trace is not None
+    out = tmp_path / f"{tag}.mcap"
+    cfg = SweepConfig(controllers=("new",), scenarios=("turn-135",), robot_models=(robot_model,))
+    run_sweep(cfg, out)
+    log = open_log(str(out))
+    return {
+        "metrics": res.metrics,
+        "trace": res.trace.to_polars(),
+        "log_runs": log.runs.drop("log_start", "log_end", strict=False),
+        "log_trace": log.trace().collect(),
+    }
+
+
+@pytest.mark.parametrize("robot_model", ["ideal", "realistic"])
+def test_results_use_no_simd_dependent_numpy(
+    tmp_path, monkeypatch: pytest.MonkeyPatch, robot_model: str
+) -> None:
+    # once as usual (numba registers numpy's ufuncs when it first compiles), then with numpy's
+    # CPU-dependent functions refusing to run: the same results, and none of them was called
+    before = _results(tmp_path, robot_model, "before")
+    for name in SIMD_DEPENDENT:
+        monkeypatch.setattr(np, name, _refuse(name))
+    after = _results(tmp_path, robot_model, "after")
+    assert after["trace"]["theta_e"].is_finite().all()
+    assert after["log_trace"].height > 0
+    for key, frame in before.items():
+        assert frame.equals(after[key]), key
+
+
+def test_fmath_gives_libm_bits() -> None:
+    rng = np.random.default_rng(22)
+    x = rng.normal(scale=500.0, size=4000)
+    y = rng.normal(scale=500.0, size=4000)
+    a = rng.uniform(-10.0, 10.0, size=4000)
+    libm = ctypes.CDLL(ctypes.util.find_library("m"))
+    libm.hypot.restype = ctypes.c_double
+    libm.hypot.argtypes = (ctypes.c_double, ctypes.c_double)
+    assert fmath.arctan2(y, x).tolist() == [math.atan2(q, p) for p, q in zip(x, y, strict=True)]
+    assert fmath.cos(a).tolist() == [math.cos(v) for v in a]
+    assert fmath.sin(a).tolist() == [math.sin(v) for v in a]
+    assert fmath.hypot(x, y).tolist() == [libm.hypot(p, q) for p, q in zip(x, y, strict=True)]
+    # shapes broadcast like numpy's
+    assert fmath.arctan2(np.ones((2, 3)), 1.0).shape == (2, 3)
