@@ -535,27 +535,36 @@ def ekf_predict(fs, lane, cm, sm, s_r, s_l, rpar):
     """Propagate the EKF covariance over one odometry increment (wheel travels s_r, s_l, mm)
     about the mid-increment heading (cos, sin = cm, sm): P ← F P Fᵀ + G Q Gᵀ,
     F = ∂(eq. 2)/∂(x, y, θ), G = ∂(eq. 2)/∂(s_r, s_l), Q = diag(q(s_r), q(s_l)),
-    q(s) = σ_slip² |s| + σ_scale² s² + (mm per tick)²/6."""
+    q(s) = σ_slip² |s| + σ_scale² s² + (mm per tick)²/6.
+
+    G is the full Jacobian of the standard differential-drive odometry model (Siegwart,
+    Nourbakhsh and Scaramuzza, *Introduction to Autonomous Mobile Robots*, eq. 5.9): with
+    Δs = (s_r + s_l)/2, θ_m the mid-increment heading and e = Δs / (2 w_T),
+    ∂x/∂s_{r,l} = cos θ_m / 2 ∓ e sin θ_m, ∂y/∂s_{r,l} = sin θ_m / 2 ± e cos θ_m,
+    ∂θ/∂s_{r,l} = ±1 / w_T."""
     w_t = rpar[R_TRACK]
     ds = 0.5 * (s_r + s_l)
     a = -ds * sm
     b = ds * cm
     q_r = rpar[R_Q_SLIP] * abs(s_r) + rpar[R_Q_SCALE] * s_r * s_r + rpar[R_Q_TICK]
     q_l = rpar[R_Q_SLIP] * abs(s_l) + rpar[R_Q_SCALE] * s_l * s_l + rpar[R_Q_TICK]
-    qs = q_r + q_l
-    qd = q_r - q_l
+    e = ds / (2.0 * w_t)
+    gxr = 0.5 * cm - e * sm  # G's rows: x, y by the right and the left wheel's travel
+    gxl = 0.5 * cm + e * sm
+    gyr = 0.5 * sm + e * cm
+    gyl = 0.5 * sm - e * cm
     p00 = fs[lane, P00]
     p01 = fs[lane, P01]
     p02 = fs[lane, P02]
     p11 = fs[lane, P11]
     p12 = fs[lane, P12]
     p22 = fs[lane, P22]
-    fs[lane, P00] = p00 + 2.0 * a * p02 + a * a * p22 + 0.25 * cm * cm * qs
-    fs[lane, P01] = p01 + a * p12 + b * (p02 + a * p22) + 0.25 * cm * sm * qs
-    fs[lane, P02] = p02 + a * p22 + 0.5 * cm * qd / w_t
-    fs[lane, P11] = p11 + 2.0 * b * p12 + b * b * p22 + 0.25 * sm * sm * qs
-    fs[lane, P12] = p12 + b * p22 + 0.5 * sm * qd / w_t
-    fs[lane, P22] = p22 + qs / (w_t * w_t)
+    fs[lane, P00] = p00 + 2.0 * a * p02 + a * a * p22 + (gxr * gxr * q_r + gxl * gxl * q_l)
+    fs[lane, P01] = p01 + a * p12 + b * (p02 + a * p22) + (gxr * gyr * q_r + gxl * gyl * q_l)
+    fs[lane, P02] = p02 + a * p22 + (gxr * q_r - gxl * q_l) / w_t
+    fs[lane, P11] = p11 + 2.0 * b * p12 + b * b * p22 + (gyr * gyr * q_r + gyl * gyl * q_l)
+    fs[lane, P12] = p12 + b * p22 + (gyr * q_r - gyl * q_l) / w_t
+    fs[lane, P22] = p22 + (q_r + q_l) / (w_t * w_t)
 
 
 @numba.njit(inline="always")
