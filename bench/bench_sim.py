@@ -12,8 +12,7 @@ measured in the same session: ``speedup`` against the scalar reference (tests/re
 ``bench_peer[name]``: every built-in controller and variant at N = 4096 (its own default gains,
 one thread), with ``ratio_to_eq8`` against eq. 8 measured in the same session.
 
-``bench_compile``: the cold compilation of a fused kernel in a fresh cache directory and the
-start-up of a second process that loads it from the cache (two subprocesses).
+Compilation is measured in ``bench/bench_compile.py``.
 
 Targets (issue 12): ≤ 12 ns per robot-step at N = 16 384 on one core, ≤ 7 ns on two (wall);
 ≤ 1 µs per step at N = 1; every peer within 2× of eq. 8.
@@ -21,11 +20,6 @@ Targets (issue 12): ≤ 12 ns per robot-step at N = 16 384 on one core, ≤ 7 ns
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-import tempfile
 import time
 
 import numpy as np
@@ -185,43 +179,3 @@ def bench_peer(benchmark, turn_135, eq8_ns, name):
     benchmark.extra_info["robot_steps_per_s"] = robot_steps / benchmark.stats.stats.min
     benchmark.extra_info["eq8_ns_per_robot_step"] = eq8_ns
     benchmark.extra_info["ratio_to_eq8"] = ns / eq8_ns
-
-
-_PROBE = (
-    "import json, time; t0 = time.perf_counter(); from wpsim import sim, paths, controllers; "
-    "r = sim.simulate(paths.turn(135.0), controllers.get('new')); "
-    "print(json.dumps([r.compile_seconds, r.compiled_from_cache, time.perf_counter() - t0]))"
-)
-
-
-def _probe(cache: str) -> tuple[float, bool, float]:
-    env = {**os.environ, "WPSIM_KERNEL_CACHE": cache}
-    out = subprocess.run(
-        [sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, check=True
-    )
-    return tuple(json.loads(out.stdout))  # type: ignore[return-value]
-
-
-def bench_compile(benchmark):
-    """Cold compilation of eq. 8's fused kernel, then a second process's start from the cache
-    (each a fresh interpreter: import, compile or load, one run)."""
-    benchmark.group = "kernel compilation"
-    if benchmark.disabled:  # tests/test_sim.py checks the cache across processes
-        benchmark.pedantic(lambda: None, rounds=1, iterations=1)
-        return
-    with tempfile.TemporaryDirectory() as cache:
-
-        def cold() -> tuple[float, bool, float]:
-            for entry in os.listdir(cache):
-                subprocess.run(["rm", "-rf", os.path.join(cache, entry)], check=True)
-            return _probe(cache)
-
-        compile_s, cached, process_s = benchmark.pedantic(cold, rounds=1, iterations=1)
-        warm_compile_s, warm_cached, warm_process_s = _probe(cache)
-    assert not cached
-    assert warm_cached
-    info = benchmark.extra_info
-    info["compile_seconds_cold"] = compile_s
-    info["process_seconds_cold"] = process_s
-    info["load_seconds_warm"] = warm_compile_s
-    info["process_seconds_warm"] = warm_process_s

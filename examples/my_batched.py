@@ -8,7 +8,8 @@ When to use the batched interface. Only when the control law cannot be compiled 
 calls into another library, walks Python objects, or is being prototyped in a notebook. The law
 gets the whole batch at once (N robots, (N,) arrays) and must not loop over robots; a branch
 becomes a mask and ``np.where``. wpsim compiles everything around it (selector, errors, limits,
-wheels, metrics, posture; :mod:`wpsim.kernel.phases`) and calls it once per step. Cost,
+wheels, metrics, posture; :mod:`wpsim.kernel.template_lanes`) and calls it once per step
+(under a robot model with a control period, once per step for the robots at a control update). Cost,
 measured for this eq. 8 (``bench/bench_sim.py::bench_simulator[batched-N]``): 26 µs per step at
 N = 1 (numpy's and Python's per-call overhead), 85 ns per robot-step at N = 1024 and 31 ns at
 N = 16 384, against 0.3 µs per step, 19 ns and 21 ns for the same law compiled

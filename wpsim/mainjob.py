@@ -477,6 +477,8 @@ def run(
     began = time.time()
     report = _Report(token, out, progress)
     n_workers = jobs or engine.workers or distributed.cores()
+    if engine.scheduler is None and python is not None:
+        _prepare_kernels(python, out)
     local = distributed.Engine(workers=n_workers) if engine.scheduler is None else engine
     with distributed.open_client(local, processes=False, threads_per_worker=n_workers) as client:
         client.subscribe_topic(_TOPIC, report.on_event)
@@ -494,6 +496,29 @@ def run(
             progress.note("")
             progress.close()
     return JobResult(tuple(finished), time.time() - began)
+
+
+#: The robot models whose built-in kernels :func:`run` makes before it fans out.
+KERNEL_MODELS = ("ideal", "realistic")
+
+
+def _prepare_kernels(python: str, out: TextIO) -> None:
+    """Compile (or load) the built-in controllers' kernels of :data:`KERNEL_MODELS`, one process
+    per robot model at once, before the steps start: the steps then load them from the kernel
+    cache instead of each compiling (or waiting on) them. A failure here is the first step's to
+    report, so it is only noted."""
+    t0 = time.perf_counter()
+    code = "import sys; from wpsim.sim import prepare_kernels; prepare_kernels(sys.argv[1:])"
+    procs = [
+        subprocess.Popen(
+            [python, "-c", code, m], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        for m in KERNEL_MODELS
+    ]
+    failed = [m for m, p in zip(KERNEL_MODELS, procs, strict=True) if p.wait() != 0]
+    note = f" ({', '.join(failed)} failed: the steps will say why)" if failed else ""
+    out.write(f"kernels ready in {time.perf_counter() - t0:.1f} s{note}\n")
+    out.flush()
 
 
 class _Report:

@@ -38,6 +38,7 @@ on every core (``threads``).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -52,7 +53,8 @@ from wpsim.controllers.base import Controller, Reference
 from wpsim.errors import Pose, TrackingError, heading_error
 from wpsim.kernel import build, engine, fmath
 from wpsim.kernel import stages as st
-from wpsim.kernel.phases import (
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
+from wpsim.kernel.template_lanes import (
     E_CH,
     E_COSE,
     E_CROSS,
@@ -71,7 +73,6 @@ from wpsim.kernel.phases import (
     R_WX,
     R_WY,
 )
-from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.metrics import RunMetrics
 from wpsim.paths import PathBatch, Polyline
 from wpsim.realism import IDEAL, Realism, model, run_keys
@@ -436,23 +437,8 @@ def simulate(
     realism = _realism(robot_model)
     real = not realism.is_ideal
     par = engine.parameters(robot, dt, settings.tolerance, exact, float(settings.corridor))
-    # the template's compile-time flags, all given (the generated module defines only these)
-    flags: tuple[tuple[str, object], ...] = (
-        ("EXACT", exact),
-        ("REAL", False),
-        ("ODO", False),
-        ("FIXES", False),
-        ("NOISE", False),
-    )
     extra: dict[str, object] = {}
     if real:
-        from wpsim.controllers import compiled_law as _compiled
-
-        if _compiled(controller) is None:
-            raise ValueError(
-                f"robot model {realism.label!r} needs a controller with a compiled law; "
-                f"{controller.name!r} has only a batched command (use robot_model='ideal')"
-            )
         rpar, extra_f = engine.real_parameters(realism, robot, dt)  # checks the periods
         if noise_ids is None:
             ids = np.arange(n, dtype=np.int64)
@@ -464,13 +450,6 @@ def simulate(
         turn = max(float(robot.omega_max), 2.0 * par[st.P_B_W] * float(robot.wheel_speed_max))
         n_cos, n_sinc = st.taylor_counts(turn * dt * (0.5 if exact else 1.0))
         par[st.P_N_COS], par[st.P_N_SINC] = n_cos, n_sinc
-        flags = (
-            ("EXACT", exact),
-            ("REAL", True),
-            ("ODO", realism.estimator == "odometry"),
-            ("FIXES", realism.fix_rate > 0),
-            ("NOISE", realism.has_noise),
-        )
         extra = {
             "keys": run_keys(realism.noise_seed, ids),
             "rpar": rpar,
@@ -502,12 +481,7 @@ def simulate(
 
     law = compiled_law(controller)
     if law is not None:
-        kernel = build.fused(
-            law,
-            tuple(getattr(controller, "law_options", ())),
-            engine.warm_fused,
-            flags,
-        )
+        kernel, law_id = _fused_kernel(law, tuple(getattr(controller, "law_options", ())), real)
         if legacy or (user_sink and lanes is None and threads is None):
             n_threads, n_lanes = 1, n
         else:
@@ -516,6 +490,8 @@ def simulate(
         outcome = engine.run_fused(
             kernel.module.run,
             runs,
+            law_id=law_id,
+            lopt=build.option_values(tuple(getattr(controller, "law_options", ()))),
             lanes=min(n_lanes, n) if not legacy else n,
             threads=n_threads,
             rows=rows_cb,
@@ -524,7 +500,7 @@ def simulate(
         )
         engine_name = "fused"
     else:
-        kernel = build.batched(engine.warm_batched)
+        kernel = build.batched(real, engine.warm_batched)
         n_lanes = n if legacy else min(lanes or engine.BATCHED_LANES, n)
         outcome = engine.run_batched(
             kernel.module,
@@ -558,6 +534,46 @@ def simulate(
         compiled_from_cache=kernel.cached,
         robot_model=realism,
     )
+
+
+@functools.cache
+def builtin_laws() -> tuple[build.Law, ...]:
+    """The compiled laws of the built-in controllers (:data:`wpsim.controllers.BUILTIN`, in its
+    order), which share one fused kernel per robot model (``law_id`` = the index here)."""
+    from wpsim.controllers import BUILTIN, compiled_law
+
+    out = []
+    for cls in BUILTIN.values():
+        ctrl = cls()
+        out.append(
+            build.Law(
+                build.law_function(compiled_law(ctrl)),
+                build.option_types(tuple(getattr(ctrl, "law_options", ()))),
+            )
+        )
+    return tuple(out)
+
+
+def _fused_kernel(law: object, options: tuple[object, ...], real: bool) -> tuple[build.Kernel, int]:
+    """The fused kernel that runs ``law`` with options of the types of ``options`` under the
+    robot model (``real``), and the law's id in it: the built-ins' shared kernel when the law is
+    a built-in one (with its options' types), else a kernel of the law's own."""
+    spec = build.Law(build.law_function(law), build.option_types(options))
+    shared = builtin_laws()
+    if spec in shared:
+        return build.fused(shared, real, engine.warm_fused, "builtin"), shared.index(spec)
+    return build.fused((spec,), real, engine.warm_fused, spec.fn.__name__), 0
+
+
+def prepare_kernels(robot_models: Sequence[str] = ("ideal", "realistic")) -> list[build.Kernel]:
+    """Compile (or load from the kernel cache) the fused kernel of the built-in controllers
+    under each robot model (a name of :data:`wpsim.realism.PRESETS`: "ideal" or any other,
+    which all share the realistic kernel), so that later processes only load them."""
+    out = []
+    for name in robot_models:
+        real = not model(name).is_ideal
+        out.append(build.fused(builtin_laws(), real, engine.warm_fused, "builtin"))
+    return out
 
 
 def _realism(robot_model: Realism | str | None) -> Realism:

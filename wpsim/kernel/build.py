@@ -1,36 +1,44 @@
-"""Compiling the kernels, once per law and variant, cached on disk across processes.
+"""Compiling the kernels: one cached module per robot model, every controller ready in seconds.
 
-Design (measured and chosen for issue 12). numba's on-disk cache (``cache=True``) keys a
-compiled function by its source file's path, modification time and size. It does not see the
-functions it calls: a kernel that took the control law as an argument (a first-class function)
-or closed over it could not be cached at all, or would be served stale after the law changed.
-So each kernel is a module of its own, generated from a template
-(:mod:`wpsim.kernel.template_fused`, :mod:`wpsim.kernel.template_batched`) with one line that
-imports the law (``from <the law's module> import <the law>``) and its variant constants written
-as literals. The file is named by a hash of everything its compiled code depends on: the
-template and stage sources, the source file of the law's module, the law's qualified name and
-variant, and the numba, numpy and Python versions. A changed law or a new wpsim gets a new file
-(and a fresh compilation); an unchanged one is found on disk and numba loads the compiled code
-instead of compiling it.
+Design (issue 21). numba's on-disk cache (``cache=True``) keys a compiled function by its source
+file's path, modification time and size. It does not see the functions it calls: a kernel that
+took the control law as an argument or closed over it could not be cached, or would be served
+stale after the law changed. So kernels are modules generated from templates into the kernel
+cache directory, each named by a hash of everything its compiled code depends on (the kernel
+sources, the laws' source files and qualified names, the types of their options, and the
+wpsim, numba, numpy and Python versions): a changed law or a new wpsim gets a new file and a
+fresh compilation; an unchanged one is found on disk and numba loads it.
+
+- a **lane module** per robot model (:mod:`wpsim.kernel.template_lanes` with ``REAL`` False or
+  True): every stage but the law, and the batched path's halves;
+- a **fused kernel** per robot model and set of laws (:mod:`wpsim.kernel.template_fused`): phase A
+  with the laws compiled in, dispatched by a run-time ``law_id``, and the loop over steps that
+  calls the lane module's phases. The six built-in laws share one (``sim.builtin_laws``); a
+  user's law has its own. The integrator, the odometry, fix and noise switches and the laws'
+  options are run-time values, so no other variant is ever compiled.
+
+Compile time is mostly numba's own (typing, and ``inline="always"``'s copy of each inlined
+function's IR: measured with cProfile on the kernel before issue 21, 55 % of its compile time
+went to ``copy.deepcopy``, 6 % to LLVM), so each stage is inlined once per module: the phases
+are functions of their own, called once per tick, and the lane module's are compiled once per
+machine and linked into every fused kernel from numba's cache.
 
 Where: ``$WPSIM_KERNEL_CACHE`` if set, else ``$XDG_CACHE_HOME/wpsim/kernels``, else
 ``~/.cache/wpsim/kernels``; numba's ``.nbi``/``.nbc`` files go into its ``__pycache__``. Files
-are created atomically (``os.link`` of a finished temporary file), so two processes that start
-the same controller at once (``nox -s reproduce`` runs two lanes) never see a half-written file
-and never rewrite one (which would change its modification time and so invalidate numba's
-index). A law that cannot be imported by name (defined in ``__main__`` without a file, in a
-function, or in a notebook) is compiled in memory, uncached.
+are created atomically (``os.link`` of a finished temporary file) and never rewritten (which
+would change their modification time and invalidate numba's index). A lock file per module
+(``fcntl.flock``) makes a second process that needs a kernel another is compiling wait, then
+load it: no kernel is compiled twice on one machine at once. A law that cannot be imported by
+name (defined in ``__main__`` without a file, in a function, or in a notebook) is compiled in
+memory, uncached.
 
-Measured on the development machine (2 cores; ``bench/bench_sim.py::bench_compile``): the
-fused kernel of eq. 8 compiles in 10.0 s cold (a fresh process: 10.6 s to the first result) and
-loads in 0.21 s from the cache (0.63 s to the first result, imports included). Each law or
-variant is its own kernel (7–14 s cold); the batched path's halves are one module for every
-batched controller.
+Measured: ``bench/bench_compile.py`` (docs/performance.md).
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import importlib.util
 import inspect
@@ -40,6 +48,7 @@ import tempfile
 import threading
 import time
 import types
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +56,7 @@ import numba
 import numpy as np
 
 import wpsim
+from wpsim._types import F64
 
 _HERE = Path(__file__).resolve().parent
 #: Sources whose text enters every kernel's hash.
@@ -54,14 +64,13 @@ _KERNEL_SOURCES = (
     "records.py",
     "stages.py",
     "safety.py",
-    "phases.py",
+    "template_lanes.py",
     "template_fused.py",
-    "template_batched.py",
 )
-_BEGIN = "# --- LAW: the generator replaces this block ---"
-_END = "# --- end LAW ---"
 _LOCK = threading.Lock()
 _LOADED: dict[str, Kernel] = {}
+#: The robot models a kernel is specialised for (the lane module's ``REAL``).
+MODELS = ("ideal", "real")
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,11 +79,12 @@ class Kernel:
 
     Attributes:
         module: the generated module (``run`` for a fused kernel; ``start``, ``before`` and
-            ``after`` for the batched path).
+            ``after`` for the batched path: a lane module).
         path: its source file (None when compiled in memory).
         key: the hash in its name.
         compile_seconds: wall time to generate, import and compile (or load) it in this
-            process, s; 0 for later uses in the same process.
+            process, s (waiting for another process that compiles it included); 0 for later
+            uses in the same process.
         cached: whether numba loaded every function from its on-disk cache (no compilation).
     """
 
@@ -83,6 +93,15 @@ class Kernel:
     key: str
     compile_seconds: float
     cached: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Law:
+    """A control law as a fused kernel compiles it: the function and the types of its
+    ``law_options`` (bool, int or float; the values are run-time arguments)."""
+
+    fn: types.FunctionType
+    option_types: tuple[type, ...]
 
 
 def cache_dir() -> Path:
@@ -114,6 +133,26 @@ def law_function(law: object) -> types.FunctionType:
     return fn
 
 
+def option_types(options: tuple[object, ...]) -> tuple[type, ...]:
+    """The kernel's type of each law option: bool, int or float."""
+    out: list[type] = []
+    for o in options:
+        if isinstance(o, bool):
+            out.append(bool)
+        elif isinstance(o, int):
+            out.append(int)
+        elif isinstance(o, float) and np.isfinite(o):
+            out.append(float)
+        else:
+            raise TypeError(f"law options must be finite bools, ints or floats, got {o!r}")
+    return tuple(out)
+
+
+def option_values(options: tuple[object, ...]) -> F64:
+    """The run-time ``lopt`` array of a law's options (at least one entry)."""
+    return np.array([float(o) for o in options] or [0.0], dtype=np.float64)
+
+
 def _importable(fn: types.FunctionType) -> tuple[str, str] | None:
     """(module, qualified name) by which a generated module can import ``fn``, or None."""
     module = sys.modules.get(fn.__module__)
@@ -131,61 +170,69 @@ def _importable(fn: types.FunctionType) -> tuple[str, str] | None:
     return fn.__module__, fn.__qualname__
 
 
-def _literal(value: object) -> str:
-    if isinstance(value, bool | int | float) and not (
-        isinstance(value, float) and not np.isfinite(value)
-    ):
-        return repr(value)
-    raise TypeError(f"law options must be finite bools, ints or floats, got {value!r}")
+_CONVERT = {bool: "lopt[{i}] != 0.0", int: "int(lopt[{i}])", float: "lopt[{i}]"}
 
 
-def _law_block(
-    where: tuple[str, str] | None,
-    options: tuple[object, ...],
-    flags: tuple[tuple[str, object], ...] = (),
-) -> str:
-    args = "".join(f", {_literal(o)}" for o in options)
-    consts = "".join(f"{name} = {_literal(value)}\n" for name, value in flags)
-    if where is None:
-        head = "_law_source = __wpsim_law__  # noqa: F821 (injected before execution)"
-    else:
-        module, qualname = where
-        top, _, rest = qualname.partition(".")
-        head = f"from {module} import {top} as _law_owner\n\n_law_source = _law_owner"
-        head += "".join(f".{part}" for part in rest.split(".")) if rest else ""
-    return f"""{_BEGIN}
-{head}
+def _laws_block(laws: tuple[Law, ...], where: list[tuple[str, str] | None]) -> str:
+    """The LAWS block of a fused kernel: each law imported (or injected) and compiled inline,
+    and ``_call_law`` dispatching by ``law_id`` (the last law for any other id)."""
+    lines = []
+    for i, at in enumerate(where):
+        if at is None:
+            lines.append(f"_law_source_{i} = __wpsim_law_{i}__  # noqa: F821 (injected)")
+        else:
+            module, qualname = at
+            top, _, rest = qualname.partition(".")
+            tail = "".join(f".{part}" for part in rest.split(".")) if rest else ""
+            lines.append(f"from {module} import {top} as _law_owner_{i}")
+            lines.append(f"_law_source_{i} = _law_owner_{i}{tail}")
+        lines.append(
+            f"_law_{i} = (\n    _law_source_{i}\n"
+            f"    if isinstance(_law_source_{i}, numba.core.dispatcher.Dispatcher)\n"
+            f"    else numba.njit(inline='always')(_law_source_{i})\n)"
+        )
+    body = [
+        "",
+        "",
+        "@numba.njit(inline='always')",
+        "def _call_law(law_id, err, ref, gains, memory, lopt):",
+    ]
+    for i, law in enumerate(laws):
+        args = "".join(", " + _CONVERT[t].format(i=j) for j, t in enumerate(law.option_types))
+        call = f"_law_{i}(err, ref, gains, memory{args})"
+        if i < len(laws) - 1:
+            body.append(f"    if law_id == {i}:\n        return {call}")
+        else:
+            body.append(f"    return {call}")
+    return "\n".join(lines + body) + "\n"
 
-_law = (
-    _law_source
-    if isinstance(_law_source, numba.core.dispatcher.Dispatcher)
-    else numba.njit(inline="always")(_law_source)
-)
+
+def _replace_block(text: str, marker: str, block: str) -> str:
+    begin = f"# --- {marker}: the generator replaces this block ---"
+    end = f"# --- end {marker} ---"
+    head, rest = text.split(begin)
+    _, tail = rest.split(end)
+    return f"{head}{begin}\n{block}\n{end}{tail}"
 
 
-@numba.njit(inline="always")
-def _call_law(err, ref, gains, memory):
-    return _law(err, ref, gains, memory{args})
-
-
-# compile-time flags of this kernel (numba freezes module globals into the compiled code)
-{consts}
-{_END}"""
-
-
-def _fused_source(
-    where: tuple[str, str] | None,
-    options: tuple[object, ...],
-    flags: tuple[tuple[str, object], ...],
-) -> str:
-    template = (_HERE / "template_fused.py").read_text()
-    head, rest = template.split(_BEGIN)
-    _, tail = rest.split(_END)
-    return head + _law_block(where, options, flags) + tail
+@contextlib.contextmanager
+def _machine_lock(path: Path) -> Iterator[float]:
+    """Hold an exclusive lock on ``path``'s ``.lock`` file (so that no kernel is compiled twice
+    on one machine at once: a second process waits here, then loads what the first compiled).
+    Yields the seconds waited."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with open(path.with_suffix(".lock"), "a+") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield time.perf_counter() - t0
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 def _write_once(path: Path, text: str) -> None:
-    """Create ``path`` with ``text`` unless it exists (atomic; never rewrites a file)."""
+    """Create ``path`` with ``text`` unless it exists (atomic; never rewrites a file, which
+    would change its modification time and so invalidate numba's index)."""
     if path.exists():
         return
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -209,79 +256,99 @@ def _load(name: str, path: Path) -> types.ModuleType:
     return module
 
 
-def _dispatchers(module: types.ModuleType, names: tuple[str, ...]) -> list[object]:
-    return [getattr(module, n) for n in names]
-
-
-def _compiled(module: types.ModuleType, names: tuple[str, ...], warm: object) -> bool:
+def _compiled(module: types.ModuleType, names: tuple[str, ...], warm: Callable) -> bool:
     """Compile (or load) the kernels by calling ``warm`` on dummy arguments; whether every one
     came from numba's cache."""
     warm(module)
-    stats = [d.stats for d in _dispatchers(module, names)]
+    stats = [getattr(module, n).stats for n in names]
     return all(s.cache_misses == {} or not any(s.cache_misses.values()) for s in stats) and all(
         any(s.cache_hits.values()) for s in stats
     )
 
 
-def fused(
-    law: object,
-    options: tuple[object, ...],
-    warm: object,
-    flags: tuple[tuple[str, object], ...] = (),
-) -> Kernel:
-    """The fused kernel of ``law`` with its variant ``options`` (literals passed after
-    ``memory``) and the compile-time ``flags`` of the template (name, literal) pairs, compiled
-    or loaded; ``warm(module)`` calls ``module.run`` once on dummy arguments of the real
-    types."""
-    fn = law_function(law)
-    where = _importable(fn)
-    h = hashlib.sha256(_SOURCES_HASH.encode())
-    if where is not None:
-        src = inspect.getsourcefile(fn)
-        h.update(Path(src).read_bytes() if src else fn.__code__.co_code)
-        h.update(repr(where).encode())
-    else:
-        h.update(f"{fn.__module__}.{fn.__qualname__}:{id(fn)}".encode())
-    h.update(repr(tuple(options)).encode())
-    h.update(repr(tuple(flags)).encode())
+def _model(real: bool) -> str:
+    return MODELS[1] if real else MODELS[0]
+
+
+def lanes(real: bool) -> types.ModuleType:
+    """The lane module of a robot model (imported, nothing compiled yet: its functions compile,
+    or load from numba's cache, when a kernel that calls them does)."""
+    model = _model(real)
+    key = hashlib.sha256(f"{_SOURCES_HASH} lanes {model}".encode()).hexdigest()[:20]
+    name = f"wpsim_kernel_lanes_{model}_{key}"
+    with _LOCK:
+        if name in sys.modules:
+            return sys.modules[name]
+        text = _replace_block(
+            (_HERE / "template_lanes.py").read_text(), "MODEL", f"REAL = {bool(real)!r}"
+        )
+        path = cache_dir() / f"{name}.py"
+        with _machine_lock(path):
+            _write_once(path, text)
+        return _load(name, path)
+
+
+def batched(real: bool, warm: Callable) -> Kernel:
+    """The batched path's compiled halves (``start``, ``before``, ``after``) of a robot model:
+    its lane module, compiled or loaded; one for every batched controller."""
+    module = lanes(real)
+    key = module.__name__
+    with _LOCK:
+        if key in _LOADED:
+            k = _LOADED[key]
+            return Kernel(k.module, k.path, key, 0.0, k.cached)
+    t0 = time.perf_counter()
+    path = Path(module.__file__)
+    with _machine_lock(path):
+        cached = _compiled(module, ("start", "before", "after"), warm)
+    kernel = Kernel(module, path, key, time.perf_counter() - t0, cached)
+    with _LOCK:
+        _LOADED[key] = kernel
+    return kernel
+
+
+def fused(laws: tuple[Law, ...], real: bool, warm: Callable, label: str = "laws") -> Kernel:
+    """The fused kernel of ``laws`` (called by index, ``law_id``) for a robot model, compiled
+    or loaded; ``warm(module)`` calls ``module.run`` once on dummy arguments of the real types.
+    ``label`` names the generated file (its hash keeps it apart from any other)."""
+    model = _model(real)
+    where = [_importable(law.fn) for law in laws]
+    h = hashlib.sha256(f"{_SOURCES_HASH} fused {model}".encode())
+    for law, at in zip(laws, where, strict=True):
+        if at is not None:
+            src = inspect.getsourcefile(law.fn)
+            h.update(Path(src).read_bytes() if src else law.fn.__code__.co_code)
+            h.update(repr(at).encode())
+        else:
+            h.update(f"{law.fn.__module__}.{law.fn.__qualname__}:{id(law.fn)}".encode())
+        h.update(repr(tuple(t.__name__ for t in law.option_types)).encode())
     key = h.hexdigest()[:20]
     with _LOCK:
         if key in _LOADED:
             k = _LOADED[key]
             return Kernel(k.module, k.path, key, 0.0, k.cached)
-        t0 = time.perf_counter()
-        source = _fused_source(where, tuple(options), tuple(flags))
-        stem = "".join(ch if ch.isalnum() else "_" for ch in fn.__name__)[:40]
-        name = f"wpsim_kernel_{stem}_{key}"
-        if where is None:
-            module = types.ModuleType(name)
-            module.__dict__["__wpsim_law__"] = fn
-            code = source.replace("cache=True", "cache=False")
-            exec(compile(code, f"<wpsim kernel {fn.__qualname__}>", "exec"), module.__dict__)
-            path = None
-        else:
-            path = cache_dir() / f"{name}.py"
-            _write_once(path, source)
-            module = _load(name, path)
-        cached = _compiled(module, ("run",), warm) if path is not None else False
-        kernel = Kernel(module, path, key, time.perf_counter() - t0, cached)
-        _LOADED[key] = kernel
-        return kernel
-
-
-def batched(warm: object) -> Kernel:
-    """The compiled halves of the batched path (one module for every controller)."""
-    key = _SOURCES_HASH[:20]
-    with _LOCK:
-        if "batched" + key in _LOADED:
-            k = _LOADED["batched" + key]
-            return Kernel(k.module, k.path, key, 0.0, k.cached)
-        t0 = time.perf_counter()
-        name = f"wpsim_kernel_batched_{key}"
+    t0 = time.perf_counter()
+    lane_module = lanes(real)
+    text = (_HERE / "template_fused.py").read_text()
+    text = _replace_block(text, "LANES", f"import {lane_module.__name__} as lanes")
+    text = _replace_block(text, "LAWS", _laws_block(laws, where))
+    stem = "".join(ch if ch.isalnum() else "_" for ch in label)[:40]
+    name = f"wpsim_kernel_{stem}_{model}_{key}"
+    if any(at is None for at in where):  # not importable by name: compiled in memory, uncached
+        module = types.ModuleType(name)
+        for i, law in enumerate(laws):
+            module.__dict__[f"__wpsim_law_{i}__"] = law.fn
+        code = text.replace("cache=True", "cache=False")
+        exec(compile(code, f"<wpsim kernel {label}>", "exec"), module.__dict__)
+        warm(module)
+        path, cached = None, False
+    else:
         path = cache_dir() / f"{name}.py"
-        _write_once(path, (_HERE / "template_batched.py").read_text())
-        module = _load(name, path)
-        cached = _compiled(module, ("start", "before", "after"), warm)
-        kernel = Kernel(module, path, key, time.perf_counter() - t0, cached)
-        _LOADED["batched" + key] = kernel
-        return kernel
+        with _machine_lock(path):
+            _write_once(path, text)
+            module = _load(name, path)
+            cached = _compiled(module, ("run",), warm)
+    kernel = Kernel(module, path, key, time.perf_counter() - t0, cached)
+    with _LOCK:
+        _LOADED[key] = kernel
+    return kernel

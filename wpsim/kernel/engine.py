@@ -1,7 +1,8 @@
 """The drivers around the compiled kernels: lanes, the run queue, threads, trace and completions.
 
 :func:`run_fused` runs a compiled law's fused kernel; :func:`run_batched` runs a batched
-controller between the compiled halves of :mod:`wpsim.kernel.template_batched`. Both take the
+controller between the compiled halves of a lane module (:mod:`wpsim.kernel.template_lanes`,
+``before`` and ``after``), which run the same stages as the fused kernel. Both take the
 runs as a :class:`Runs` queue and return the per-run sums (``out_f``, ``out_i``, see
 :mod:`wpsim.kernel.stages`), from which :class:`wpsim.metrics.RunMetrics` is computed.
 
@@ -100,7 +101,13 @@ class Runs:
     def n(self) -> int:
         return int(self.prow.shape[0])
 
+    @property
+    def real(self) -> bool:
+        """Whether the runs are of a robot model other than ideal (the lanes carry its state)."""
+        return self.trace_f != st.N_TRACE_F
+
     def geometry(self) -> tuple[F64, F64, F64, I64]:
+        """(xy, seg_cos, seg_sin, count) of the padded polylines, as the kernels take them."""
         b = self.batch
         return (
             _c(b.xy, np.float64),
@@ -108,6 +115,10 @@ class Runs:
             _c(b.seg_sin, np.float64),
             _c(b.count, np.int64),
         )
+
+    def queue_args(self) -> tuple[I64, F64, F64, F64, F64, F64, I64]:
+        """(prow, x0, y0, th0, c0, s0, nlim), the runs' inputs as the kernels take them."""
+        return (self.prow, self.x0, self.y0, self.th0, self.c0, self.s0, self.nlim)
 
 
 def parameters(
@@ -180,6 +191,9 @@ def real_parameters(realism: object, robot: object, dt: float) -> tuple[F64, int
     n_cos, n_sinc = st.taylor_counts(1.5 * turn)
     rpar[st.R_ODO_NCOS] = n_cos
     rpar[st.R_ODO_NSINC] = n_sinc
+    rpar[st.R_ODO] = 1.0 if r.estimator == "odometry" else 0.0  # type: ignore[attr-defined]
+    rpar[st.R_FIXES] = 1.0 if float(r.fix_rate) > 0 else 0.0  # type: ignore[attr-defined]
+    rpar[st.R_NOISE] = 1.0 if r.has_noise else 0.0  # type: ignore[attr-defined]
     return rpar, st.N_REAL_F + 2 * timing.latency_periods
 
 
@@ -286,12 +300,12 @@ class Outcome:
 
 def _lane_state(L: int, runs: Runs) -> tuple[np.ndarray, ...]:
     """A worker's lane arrays: fs, ints, mem, glane, dead, ctl, tf, ti (see
-    :mod:`wpsim.kernel.phases`)."""
-    from wpsim.kernel.phases import N_TF, N_TI
+    :mod:`wpsim.kernel.template_lanes`)."""
+    from wpsim.kernel.template_lanes import N_TF, N_TI
 
     return (
         np.zeros((L, st.N_FLOAT + runs.extra_f)),
-        np.zeros((L, st.N_INT + (st.N_REAL_I if runs.extra_f else 0)), np.int64),
+        np.zeros((L, st.N_INT + (st.N_REAL_I if runs.real else 0)), np.int64),
         np.zeros((L, runs.memory_size)),
         np.zeros((L, runs.gains.shape[1])),
         np.zeros(L, np.int64),
@@ -315,36 +329,22 @@ def run_fused(
     run_kernel: Callable[..., int],
     runs: Runs,
     *,
+    law_id: int,
+    lopt: F64,
     lanes: int,
     threads: int,
     rows: RowsCallback | None,
     done: DoneCallback | None,
     max_ticks: int = MAX_TICKS,
 ) -> Outcome:
-    """Run every run of ``runs`` through the fused kernel ``run_kernel``."""
+    """Run every run of ``runs`` through the fused kernel ``run_kernel``, with law number
+    ``law_id`` of its module and the law's options ``lopt``."""
     n = runs.n
     out_f = np.full((n, st.N_OUT_F), np.nan)
     out_i = np.zeros((n, st.N_OUT_I), np.int64)
-    xy, seg_cos, seg_sin, count = runs.geometry()
-    args_tail = (
-        runs.prow,
-        runs.x0,
-        runs.y0,
-        runs.th0,
-        runs.c0,
-        runs.s0,
-        runs.nlim,
-        runs.gains,
-        xy,
-        seg_cos,
-        seg_sin,
-        count,
-        runs.par,
-        _c(runs.keys, np.uint64),
-        runs.rpar,
-        out_f,
-        out_i,
-    )
+    geometry = runs.geometry()
+    args_mid = (runs.queue_args(), runs.gains, geometry, runs.par, _c(runs.keys, np.uint64))
+    args_tail = (runs.rpar, _c(lopt, np.float64), int(law_id), out_f, out_i)
     lock = threading.Lock()
     chunk = n if threads == 1 else max(lanes, math.ceil(n / (threads * 8)))
     shared = _Shared(np.arange(n, dtype=np.int64), 0, chunk, threading.Lock(), threading.Event())
@@ -371,6 +371,7 @@ def run_fused(
                 dead,
                 ctl,
                 shared.order,
+                *args_mid,
                 *args_tail,
                 done_buf,
                 tr_f,
@@ -435,12 +436,18 @@ def run_batched(
     max_ticks: int = MAX_TICKS,
 ) -> Outcome:
     """Run every run of ``runs`` on the batched path: per step, ``kernels.before`` (compiled),
-    ``command(tf, ti, gains, memory, m)`` (the controller, through the caller's adapter) and
-    ``kernels.after`` (compiled)."""
+    ``command(tf, ti, gains, memory, m)`` (the controller, through the caller's adapter, on the
+    lanes at a control update) and ``kernels.after`` (compiled).
+
+    Under the ideal robot every running lane is at a control update at every step, and the
+    controller gets all lanes [0, m) (finished ones with stale inputs, whose commands are
+    ignored). Under a robot model with a control period it gets only the lanes at an update,
+    gathered (their rows of ``tf``, ``ti``, gains and memory), and their memory is written back."""
     n = runs.n
     out_f = np.full((n, st.N_OUT_F), np.nan)
     out_i = np.zeros((n, st.N_OUT_I), np.int64)
-    xy, seg_cos, seg_sin, count = runs.geometry()
+    geometry = runs.geometry()
+    xy, seg_cos, seg_sin, _count = geometry
     L = lanes
     fs, ints, mem, glane, dead, ctl, tf, ti = _lane_state(L, runs)
     ctl[st.CTL_Q_NEXT], ctl[st.CTL_Q_END] = 0, n
@@ -448,18 +455,27 @@ def run_batched(
     done_buf = np.zeros(max(L, DONE_ROWS), np.int64)
     tracing = rows is not None
     cap = _trace_capacity(L, tracing)
-    tr_f = np.zeros((st.N_TRACE_F, cap))
+    tr_f = np.zeros((runs.trace_f, cap))
     tr_i = np.zeros((st.N_TRACE_I, cap), np.int64)
     errv = np.zeros(2)
     output = _Output(rows, done, threading.Lock(), (out_f, out_i))
-    queue = (order, runs.prow, runs.x0, runs.y0, runs.th0, runs.c0, runs.s0, runs.nlim)
-    geometry = (xy, seg_cos, seg_sin, count)
-    kernels.start(fs, ints, mem, glane, dead, ctl, *queue, runs.gains, *geometry)  # type: ignore[attr-defined]
+    queue_args = runs.queue_args()
+    keys = _c(runs.keys, np.uint64)
+    v = np.zeros(L + _PAD)
+    w = np.zeros(L + _PAD)
+    kernels.start(
+        fs, ints, mem, glane, dead, ctl, order, queue_args, runs.gains, geometry, keys, runs.rpar
+    )  # type: ignore[attr-defined]
     ticks = 0
     while ctl[st.CTL_M] > 0:
         m = int(ctl[st.CTL_M])
-        kernels.before(fs, ints, dead, m, xy, seg_cos, seg_sin, runs.par, tf, ti)  # type: ignore[attr-defined]
-        v, w = command(tf, ti, glane[:m], mem[:m].T, m)
+        n_due = kernels.before(
+            fs, ints, dead, m, xy, seg_cos, seg_sin, runs.par, runs.rpar, keys, tf, ti
+        )  # type: ignore[attr-defined]
+        if not runs.real:
+            v, w = command(tf, ti, glane[:m], mem[:m].T, m)
+        elif n_due:
+            _gathered_command(command, tf, ti, glane, mem, m, v, w)
         if tracing and ctl[st.CTL_TRACE_N] + m > cap:
             output.flush(tr_f, tr_i, ctl)
         if ctl[st.CTL_DONE_N] + m > done_buf.shape[0]:
@@ -473,11 +489,14 @@ def run_batched(
             ctl,
             v,
             w,
-            tf,
-            *queue,
+            ti,
+            order,
+            queue_args,
             runs.gains,
-            *geometry,
+            geometry,
             runs.par,
+            runs.rpar,
+            keys,
             out_f,
             out_i,
             done_buf,
@@ -500,28 +519,95 @@ def run_batched(
     return Outcome(out_f, out_i, 1, L, None)
 
 
-def _dummy_runs() -> Runs:
+def _gathered_command(
+    command: Callable[[F64, I64, F64, F64, int], tuple[F64, F64]],
+    tf: F64,
+    ti: I64,
+    glane: F64,
+    mem: F64,
+    m: int,
+    v: F64,
+    w: F64,
+) -> None:
+    """The controller's command for the lanes of [0, m) at a control update only (into v, w at
+    their lanes); their memory written back."""
+    from wpsim.kernel.template_lanes import R_DUE
+
+    idx = np.flatnonzero(ti[R_DUE, :m])
+    k = idx.shape[0]
+    tf_d = np.ascontiguousarray(tf[:, idx])
+    ti_d = np.ascontiguousarray(ti[:, idx])
+    memory = np.ascontiguousarray(mem[idx].T)
+    v_d, w_d = command(tf_d, ti_d, glane[idx], memory, k)
+    mem[idx] = memory.T
+    v[idx] = v_d
+    w[idx] = w_d
+
+
+def _dummy_runs(real: bool = False) -> Runs:
     """A queue of no runs with arrays of the real types (to compile the kernels ahead)."""
     from wpsim.paths import Polyline
 
     batch = PathBatch.from_polylines([Polyline(np.array([[0.0, 0.0], [1.0, 0.0]]))])
     z, zi = np.zeros(0), np.zeros(0, np.int64)
-    return Runs(batch, zi, z, z, z, z, z, zi, np.zeros((0, 1)), np.zeros(st.N_PAR), 0, 0.0)
+    return Runs(
+        batch,
+        zi,
+        z,
+        z,
+        z,
+        z,
+        z,
+        zi,
+        np.zeros((0, 1)),
+        np.zeros(st.N_PAR),
+        0,
+        0.0,
+        trace_f=st.N_TRACE_F_REAL if real else st.N_TRACE_F,
+    )
 
 
 def warm_fused(module: object) -> None:
-    """Compile (or load from the cache) a fused kernel module's ``run``."""
-    run_fused(module.run, _dummy_runs(), lanes=1, threads=1, rows=None, done=None)  # type: ignore[attr-defined]
+    """Compile (or load from the cache) a fused kernel module's ``run``, with and without a
+    trace (one signature: the trace buffer's size is a run-time value)."""
+    real = bool(module.lanes.REAL)  # type: ignore[attr-defined]
+    runs = _dummy_runs(real)
+    run_fused(
+        module.run,  # type: ignore[attr-defined]
+        runs,
+        law_id=0,
+        lopt=np.zeros(1),
+        lanes=1,
+        threads=1,
+        rows=None,
+        done=None,
+    )
 
 
 def warm_batched(module: object) -> None:
-    """Compile (or load) the batched path's ``start``, ``before`` and ``after``."""
-    run_batched(module, _no_command, _dummy_runs(), lanes=1, rows=None, done=None)
-    fs, ints, mem, glane, dead, ctl, tf, ti = _lane_state(1, _dummy_runs())
-    runs = _dummy_runs()
-    xy, seg_cos, seg_sin, count = runs.geometry()
-    z, zi = np.zeros(0), np.zeros(0, np.int64)
-    module.before(fs, ints, dead, 0, xy, seg_cos, seg_sin, runs.par, tf, ti)  # type: ignore[attr-defined]
+    """Compile (or load) a lane module's ``start``, ``before`` and ``after``."""
+    real = bool(module.REAL)  # type: ignore[attr-defined]
+    runs = _dummy_runs(real)
+    fs, ints, mem, glane, dead, ctl, tf, ti = _lane_state(1, runs)
+    geometry = runs.geometry()
+    xy, seg_cos, seg_sin, _count = geometry
+    keys = np.zeros(0, np.uint64)
+    order = np.zeros(0, np.int64)
+    module.start(
+        fs,
+        ints,
+        mem,
+        glane,
+        dead,
+        ctl,
+        order,
+        runs.queue_args(),
+        runs.gains,
+        geometry,
+        keys,
+        runs.rpar,
+    )  # type: ignore[attr-defined]
+    module.before(fs, ints, dead, 0, xy, seg_cos, seg_sin, runs.par, runs.rpar, keys, tf, ti)  # type: ignore[attr-defined]
     module.after(  # type: ignore[attr-defined]
         fs,
         ints,
@@ -529,31 +615,20 @@ def warm_batched(module: object) -> None:
         glane,
         dead,
         ctl,
-        np.zeros(1),
-        np.zeros(1),
-        tf,
-        zi,
-        zi,
-        z,
-        z,
-        z,
-        z,
-        z,
-        zi,
+        np.zeros(1 + _PAD),
+        np.zeros(1 + _PAD),
+        ti,
+        order,
+        runs.queue_args(),
         runs.gains,
-        xy,
-        seg_cos,
-        seg_sin,
-        count,
+        geometry,
         runs.par,
+        runs.rpar,
+        keys,
         np.zeros((0, st.N_OUT_F)),
         np.zeros((0, st.N_OUT_I), np.int64),
         np.zeros(1, np.int64),
-        np.zeros((st.N_TRACE_F, 0)),
+        np.zeros((runs.trace_f, 0)),
         np.zeros((st.N_TRACE_I, 0), np.int64),
         np.zeros(2),
     )
-
-
-def _no_command(tf: F64, ti: I64, gains: F64, memory: F64, m: int) -> tuple[F64, F64]:
-    raise AssertionError("no lane runs in the warm-up")

@@ -1,6 +1,7 @@
 """The stages of one robot's step (the paper's Fig. 4), each a small compiled scalar function.
 
-Both engines of :mod:`wpsim.sim` are built from these functions, in this order:
+Both engines of :mod:`wpsim.sim` are built from these functions (assembled once, in the lane
+stages of :mod:`wpsim.kernel.template_lanes`), in this order:
 
 1. :func:`select_waypoint` (eq. 11);
 2. :func:`tracking_error` (eq. 3, 4, 9, 10);
@@ -29,7 +30,7 @@ Lane state. A batch keeps each robot ("lane") in a row of two arrays, ``fs`` (fl
 ``ints`` (int64), whose columns are the fields named below (``fs[lane, X]``: lanes × fields;
 fields × lanes measured 2.6 ns per robot-step slower with eq. 8 at N = 16 384); the realism
 stages (actuators, encoders, odometry, EKF, timing; issue 13, at the end of this module) add
-fields, not arrays, and only to the lanes of the fused kernel's REAL variant.
+fields, not arrays, and only to the lanes of a realistic robot.
 """
 
 from __future__ import annotations
@@ -44,8 +45,10 @@ from wpsim.kernel.records import Err
 # Float rows of the lane state ``fs`` (fields × lanes).
 X, Y, TH, C, S, WX, WY, CPHI, SPHI = range(9)
 ABS_T, SQ_T, MAX_T, ABS_DV, SAT, EFFORT, W_PREV = range(9, 16)
-# Scratch of the fused kernel's two phases (the law's outputs and what the trace needs of phase A).
-U_V, U_W, U_CROSS, U_XE, U_YE = range(16, 21)
+# Between the phases of a step: the law's command (held between control updates under a robot
+# model with a control period), the errors it saw (for the trace), and the applied (v, ω) that
+# the posture update integrates.
+U_V, U_W, U_XE, U_YE, V_APP, W_APP = range(16, 22)
 # The safety metrics' state and sums (:mod:`wpsim.kernel.safety`): the nearest-segment search's
 # bound and its reference point, max and Σ of the distance to the path, samples and distance
 # outside the corridor, the previous sample (distance, outside flag, x, y), deepest corner cut
@@ -64,8 +67,8 @@ U_V, U_W, U_CROSS, U_XE, U_YE = range(16, 21)
     SF_Y_PREV,
     SF_CUT,
     SF_OVER,
-) = range(21, 34)
-N_FLOAT = 34
+) = range(22, 35)
+N_FLOAT = 35
 # Int rows of ``ints``.
 RUN, PROW, K, LAST, NLIM, STEP, ARRIVED = range(7)
 SF_NEAR = 7  # the safety search's nearest segment
@@ -390,7 +393,7 @@ def finish(fs, ints, lane, out_f, out_i, arrived):
 
 # --------------------------------------------------------------------------- realism (issue 13)
 #
-# Compiled in only by the fused kernel's REAL variant (:mod:`wpsim.realism`): its lanes have
+# Compiled in only by the realistic lane module (``REAL``, :mod:`wpsim.realism`): its lanes have
 # N_REAL_F more float columns after N_FLOAT, then the latency FIFO (2 per control period of
 # latency: right, left). The ideal kernel never touches them.
 (
@@ -411,8 +414,6 @@ def finish(fs, ints, lane, out_f, out_i, arrived):
     WD_L,
     WC_R,  # the commanded wheel speeds after eq. 7's clip (the last control update), rad/s
     WC_L,
-    V_LAW,  # the law's output at the last control update, mm/s and rad/s
-    W_LAW,
     SAT_H,  # 1.0 when that command was limited (held with it)
     P00,  # EKF covariance of (x, y, θ), upper triangle, mm², mm·rad, rad²
     P01,
@@ -421,8 +422,8 @@ def finish(fs, ints, lane, out_f, out_i, arrived):
     P12,
     P22,
     FIX_N,  # fixes arrived up to the last control update
-) = range(N_FLOAT, N_FLOAT + 27)
-N_REAL_F = 27
+) = range(N_FLOAT, N_FLOAT + 25)
+N_REAL_F = 25
 #: First FIFO column: slot j holds (right, left) at FIFO + 2j, FIFO + 2j + 1.
 FIFO = N_FLOAT + N_REAL_F
 
@@ -447,14 +448,17 @@ FIFO = N_FLOAT + N_REAL_F
     R_Q_TICK,  # EKF: (mm per tick)² / 6, mm²
     R_ODO_NCOS,  # Taylor terms of the odometry's turn over one control period (0: libm)
     R_ODO_NSINC,
-) = range(19)
-N_RPAR = 19
-# Int columns of the REAL variant's lanes after N_INT: steps to the next control update, the
+    R_ODO,  # 1: the law sees the odometry's estimate; 0: the true pose
+    R_FIXES,  # 1: absolute fixes are fused (fix rate > 0)
+    R_NOISE,  # 1: the model draws noise (scale, slip, fixes)
+) = range(22)
+N_RPAR = 22
+# Int columns of a realistic robot's lanes after N_INT: steps to the next control update, the
 # latency FIFO's next slot.
 CNT, SLOT = range(N_INT, N_INT + 2)
 N_REAL_I = 2
 
-# Extra trace rows of the REAL variant (after N_TRACE_F).
+# Extra trace rows of a realistic robot (after N_TRACE_F).
 T_WRD, T_WLD, T_XH, T_YH, T_THH = range(N_TRACE_F, N_TRACE_F + 5)
 N_TRACE_F_REAL = N_TRACE_F + 5
 
