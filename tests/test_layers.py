@@ -35,6 +35,7 @@ LAYERS: dict[str, int] = {
     "wpsim.controllers": 0,
     "wpsim.progress": 0,
     "wpsim.textformat": 0,
+    "wpsim.trace": 0,
     "wpsim.configfile": 0,
     "wpsim.budget": 0,
     # logs

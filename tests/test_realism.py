@@ -344,13 +344,19 @@ def test_noise_seed_and_id_matter() -> None:
     np.testing.assert_array_equal(keys, run_keys(5, np.arange(1000)))
 
 
-def test_batched_controllers_need_the_ideal_model() -> None:
+def test_batched_controllers_run_at_the_control_rate() -> None:
+    """Issue 21: a batched controller runs under the realistic model too, called once per
+    control update (every R_EVERY steps) for the robots due, never between updates."""
     from tests.test_sim import Spy
+    from wpsim.kernel import stages as st
 
+    every = int(engine.real_parameters(REALISTIC, PAPER, 0.01)[0][st.R_EVERY])
     spy = Spy()
-    with pytest.raises(ValueError, match="needs a controller with a compiled law"):
-        simulate(TURN, spy, robot_model="realistic")  # type: ignore[arg-type]
-    assert spy.calls == []
+    res = simulate(TURN, spy, robot_model="realistic")  # type: ignore[arg-type]
+    n = int(res.run.steps[0])
+    assert every > 1
+    assert len(spy.calls) == n // every + 1
+    assert res.engine == "batched"
 
 
 def test_real_parameters() -> None:

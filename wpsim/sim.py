@@ -48,9 +48,10 @@ import numpy as np
 import polars as pl
 
 from wpsim import defaults
+from wpsim import trace as trace_schema
 from wpsim._types import F64, I64
 from wpsim.controllers.base import Controller, Reference
-from wpsim.errors import Pose, TrackingError, heading_error
+from wpsim.errors import Pose, TrackingError
 from wpsim.kernel import build, engine, fmath
 from wpsim.kernel import stages as st
 from wpsim.kernel.safety import DEFAULT_CORRIDOR
@@ -81,23 +82,8 @@ from wpsim.robot import PAPER, Robot
 Integrator = Literal["euler", "exact"]
 INTEGRATORS: tuple[str, ...] = ("euler", "exact")
 
-#: The per-step fields a trace holds, with their units.
-TRACE_FIELDS: dict[str, str] = {
-    "t": "s",
-    "x": "mm",
-    "y": "mm",
-    "heading": "rad, wrapped to [-pi, pi)",
-    "v_cmd": "mm/s, controller output before limits",
-    "omega_cmd": "rad/s, controller output before limits",
-    "v": "mm/s, applied after soft limits and wheel limit",
-    "omega": "rad/s, applied after soft limits and wheel limit",
-    "wheel_right": "rad/s, the paper's omega_1 (eq. 7), after the wheel limit",
-    "wheel_left": "rad/s, the paper's omega_2 (eq. 7), after the wheel limit",
-    "x_e": "mm, eq. 3",
-    "y_e": "mm, eq. 3",
-    "theta_e": "rad, eq. 3/4",
-    "cross_track": "mm, eq. 9",
-}
+#: The per-step fields a trace holds, with their units (:mod:`wpsim.trace`), and ``waypoint``.
+TRACE_FIELDS: dict[str, str] = trace_schema.fields()
 
 #: The trace fields a robot model other than ideal adds (:mod:`wpsim.realism`). With such a
 #: model, ``wheel_right``/``wheel_left`` are the *commanded* wheel speeds (after eq. 7's clip, at
@@ -105,11 +91,7 @@ TRACE_FIELDS: dict[str, str] = {
 #: ``v_cmd``/``omega_cmd`` the law's output held between updates, ``x_e``/``y_e``/``theta_e``
 #: what the law saw (on the estimate), ``x``/``y``/``heading``/``cross_track`` the true pose.
 REALISM_TRACE_FIELDS: dict[str, str] = {
-    "wheel_right_delivered": "rad/s, right wheel speed the motor delivered (after lag and limits)",
-    "wheel_left_delivered": "rad/s, left wheel speed the motor delivered (after lag and limits)",
-    "est_x": "mm, the estimated pose the controller sees (odometry, EKF)",
-    "est_y": "mm, the estimated pose the controller sees",
-    "est_heading": "rad, wrapped to [-pi, pi), the estimated heading",
+    k: v for k, v in trace_schema.fields(realistic=True).items() if k not in TRACE_FIELDS
 }
 
 
@@ -606,29 +588,7 @@ def _callbacks(
         deliver = getattr(sink, "record_rows", None)
 
         def rows_cb(run: I64, step: I64, raw: dict[str, np.ndarray]) -> None:
-            fields = {
-                "t": step * dt,
-                "x": raw["x"],
-                "y": raw["y"],
-                "heading": (raw["heading_raw"] + np.pi) % (2 * np.pi) - np.pi,
-                "v_cmd": raw["v_cmd"],
-                "omega_cmd": raw["omega_cmd"],
-                "v": raw["v"],
-                "omega": raw["omega"],
-                "wheel_right": raw["wheel_right"],
-                "wheel_left": raw["wheel_left"],
-                "x_e": raw["x_e"],
-                "y_e": raw["y_e"],
-                "theta_e": heading_error(raw["x_e"], raw["y_e"]),
-                "cross_track": raw["cross_track"],
-                "waypoint": raw["waypoint"],
-            }
-            if "est_x" in raw:  # a robot model other than ideal
-                fields["wheel_right_delivered"] = raw["wheel_right_delivered"]
-                fields["wheel_left_delivered"] = raw["wheel_left_delivered"]
-                fields["est_x"] = raw["est_x"]
-                fields["est_y"] = raw["est_y"]
-                fields["est_heading"] = (raw["est_heading_raw"] + np.pi) % (2 * np.pi) - np.pi
+            fields = trace_schema.derive(step, raw, dt)
             if deliver is not None:
                 deliver(run, step, fields)
                 return

@@ -31,6 +31,7 @@ from wpsim._types import F64, I64
 from wpsim.kernel import stages as st
 from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.paths import PathBatch
+from wpsim.trace import KERNEL_ROWS, KERNEL_ROWS_REALISTIC
 
 #: Robots in flight per worker of the fused kernel (see bench/bench_scaling.py for the sweep
 #: over lane counts that chose it: fewer lanes keep a worker's state in L1/L2, more lanes
@@ -254,27 +255,10 @@ class _Output:
     def flush(self, tr_f: F64, tr_i: I64, ctl: I64) -> None:
         n = int(ctl[st.CTL_TRACE_N])
         if n and self.rows is not None:
-            fields = {
-                "x": tr_f[st.T_X, :n],
-                "y": tr_f[st.T_Y, :n],
-                "heading_raw": tr_f[st.T_TH, :n],
-                "v_cmd": tr_f[st.T_V_CMD, :n],
-                "omega_cmd": tr_f[st.T_W_CMD, :n],
-                "v": tr_f[st.T_V, :n],
-                "omega": tr_f[st.T_W, :n],
-                "wheel_right": tr_f[st.T_WR, :n],
-                "wheel_left": tr_f[st.T_WL, :n],
-                "x_e": tr_f[st.T_XE, :n],
-                "y_e": tr_f[st.T_YE, :n],
-                "cross_track": tr_f[st.T_CROSS, :n],
-                "waypoint": tr_i[st.T_WAYPOINT, :n],
-            }
+            fields = {name: tr_f[row, :n] for name, row in KERNEL_ROWS.items()}
+            fields["waypoint"] = tr_i[st.T_WAYPOINT, :n]
             if tr_f.shape[0] > st.N_TRACE_F:  # a realistic robot (issue 13)
-                fields["wheel_right_delivered"] = tr_f[st.T_WRD, :n]
-                fields["wheel_left_delivered"] = tr_f[st.T_WLD, :n]
-                fields["est_x"] = tr_f[st.T_XH, :n]
-                fields["est_y"] = tr_f[st.T_YH, :n]
-                fields["est_heading_raw"] = tr_f[st.T_THH, :n]
+                fields.update({name: tr_f[row, :n] for name, row in KERNEL_ROWS_REALISTIC.items()})
             with self.lock:
                 self.rows(tr_i[st.T_RUN, :n], tr_i[st.T_STEP, :n], fields)
         ctl[st.CTL_TRACE_N] = 0
