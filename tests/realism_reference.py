@@ -8,8 +8,9 @@ It imports nothing of :mod:`wpsim.kernel`: it takes the run's inputs (polyline, 
 out every operation in the kernel's order, so that its floats are the kernel's, bit for bit
 (IEEE double arithmetic is the same in Python and in numba without fast-math, and the few
 elementary functions are the C library's: ``math.cos``, ``sin``, ``atan2``, ``log``, ``exp``
-call libm, and ``hypot`` is libm's through ctypes because Python's own ``math.hypot`` rounds
-differently). One step i (time i·dt) of the run:
+call libm, and ``hypot`` is libm's through ctypes because Python's own ``math.hypot`` is
+another algorithm: it differs from glibc 2.36's in the last bit for 0.6 % of random arguments).
+One step i (time i·dt) of the run:
 
 A. at a control update (every P = control_period / dt steps; step 0 is one): odometry from the
    encoder ticks since the last update (eq. 2 over the period with the run's integrator, the
@@ -33,7 +34,10 @@ its heading wrapped to [−π, π); 3 degrees of freedom, mean 3 for a consisten
 *before* the fix's update (the prediction, P⁻) and *after* it (P⁺). Switches that the kernel
 does not have let one measure what makes the filter over- or under-confident: the EKF's
 process-noise Jacobian G (``g="truncated"``: the one before commit 0c7fe5b, without the
-∓Δs/(2 w_T)·sin/cos terms), Gaussian fix or slip noise instead of Irwin–Hall and uniform.
+∓Δs/(2 w_T)·sin/cos terms, which replays that kernel bit for bit), a second filter beside the
+first on the same run (``shadow_g``: the two G's compared on the same wheel travels and fixes),
+Gaussian fix or slip noise instead of Irwin–Hall and uniform, and dead reckoning by another
+integrator than the true motion's.
 
 Run ``python -m tests.realism_reference --nees`` for the measurement of docs/realism.md (EKF).
 """
@@ -835,6 +839,22 @@ def summarise(fixes: Sequence[Fixes], which: str = "prior") -> NeesSummary:
     )  # fmt: skip
 
 
+def paired_difference(a: Sequence[Fixes], b: Sequence[Fixes]) -> tuple[float, float, float, int]:
+    """Mean NEES (before the update) of filter a minus filter b over the same runs' same fixes
+    (a shadow filter's: :attr:`Replay.shadow_fixes`), with its 95 % interval (runs as
+    clusters, as :func:`summarise`), and the number of fixes: (mean, low, high, fixes)."""
+    sums, counts = [], []
+    for fa, fb in zip(a, b, strict=True):
+        ok = np.isfinite(fa.nees_prior) & np.isfinite(fb.nees_prior)
+        sums.append(float((fa.nees_prior[ok] - fb.nees_prior[ok]).sum()))
+        counts.append(int(ok.sum()))
+    s, n = np.array(sums), np.array(counts)
+    r = len(s)
+    mean = s.sum() / n.sum()
+    se = math.sqrt(r / (r - 1) * float(((s - mean * n) ** 2).sum())) / n.sum()
+    return float(mean), mean - 1.96 * se, mean + 1.96 * se, int(n.sum())
+
+
 def scaled(realism: Realism, factor: float) -> Realism:
     """``realism`` with every noise σ (slip, wheel scale, fix x/y and θ) times ``factor``."""
     return realism.replace(
@@ -900,6 +920,11 @@ def study(runs: int, seed: int, noise_seed: int, compare: int = 12) -> None:
             print(_row(f"{tag}, truncated G", summarise(fixes_t), summarise(fixes_t, "post")))
             shadow = [r.shadow_fixes for r in full if r.shadow_fixes is not None]
             print(_row(f"{tag}, truncated G beside the full (open loop)", summarise(shadow)))
+            diff = paired_difference(fixes_f, shadow)
+            print(
+                f"| {tag}: full − truncated G, same fixes (open loop) | {diff[3]} | "
+                f"{diff[0]:+.3f} [{diff[1]:+.3f}, {diff[2]:+.3f}] | | | |"
+            )
             # the estimates of the two G's: on the same trajectory, and each in its own run
             open_xy = open_th = closed_xy = closed_th = true_xy = 0.0
             for a, b in zip(full[:compare], trunc[:compare], strict=True):
@@ -913,7 +938,7 @@ def study(runs: int, seed: int, noise_seed: int, compare: int = 12) -> None:
                 dy = a.columns["est_y"][:n] - b.columns["est_y"][:n]
                 closed_xy = max(closed_xy, float(np.hypot(dx, dy).max()))
                 dth = a.columns["est_heading"][:n] - b.columns["est_heading"][:n]
-                closed_th = max(closed_th, float(np.abs(dth).max()))
+                closed_th = max(closed_th, float(np.abs(wrap_trace(dth)).max()))
                 tx = a.columns["x"][:n] - b.columns["x"][:n]
                 ty = a.columns["y"][:n] - b.columns["y"][:n]
                 true_xy = max(true_xy, float(np.hypot(tx, ty).max()))
@@ -922,6 +947,8 @@ def study(runs: int, seed: int, noise_seed: int, compare: int = 12) -> None:
             ("preset, encoder_ticks = 0", REALISTIC.replace(encoder_ticks=0), {}),
             ("preset, wheel_scale_sigma = 0", REALISTIC.replace(wheel_scale_sigma=0.0), {}),
             ("preset, slip_sigma = 0", REALISTIC.replace(slip_sigma=0.0), {}),
+            ("10x noise, wheel_scale_sigma = 0",
+             scaled(REALISTIC, 10.0).replace(wheel_scale_sigma=0.0), {}),
             ("preset, normal fix noise (replay only)", REALISTIC, {"fix_noise": "normal"}),
             ("preset, normal slip noise (replay only)", REALISTIC, {"slip_noise": "normal"}),
             ("preset, exact dead reckoning (replay only)", REALISTIC,
@@ -950,7 +977,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Replay realistic runs in plain Python and measure the EKF's NEES.",
     )
     parser.add_argument("--nees", action="store_true", help="measure the NEES (docs/realism.md)")
-    parser.add_argument("--runs", type=int, default=24, help="runs (polylines), >= 2")
+    parser.add_argument("--runs", type=int, default=48, help="runs (polylines), >= 2")
     parser.add_argument("--seed", type=int, default=2026, help="seed of the random polylines")
     parser.add_argument("--noise-seed", type=int, default=0, help="the model's noise seed")
     args = parser.parse_args(argv)
