@@ -5,9 +5,9 @@ agree bit for bit: the tolerance is zero. Only public interfaces are used (``sim
 trace columns, :mod:`wpsim.realism`, :mod:`wpsim.paths`, :func:`wpsim.controllers.get`), so
 the test guards a rewrite of the kernel that keeps realistic results the same.
 
-Cost: every model here has the realistic preset's compile-time switches (odometry, fixes,
-noise), so the test needs one realistic kernel per integrator (shared with tests/test_realism.py
-through the kernel cache), and the runs are short.
+Cost: the realistic lane module (one for every realistic model, integrator and built-in law,
+shared with tests/test_realism.py through the kernel cache) and short runs; the replay takes
+about 0.1 s per run.
 """
 
 from __future__ import annotations
@@ -32,10 +32,10 @@ POLYS = paths.random_polylines(
     paths.RandomPolylineSpec(n_waypoints=(3, 4), segment_length=(150.0, 300.0)),
 )
 
-#: The models, all with odometry, fixes and noise (the preset's kernel): the preset; a slow
-#: controller (0.1 s, whose odometry turn needs libm) with motor lag, deadband, two periods of
-#: latency, coarse encoders and fixes at 3 Hz; a fast one (0.02 s) without latency, acceleration
-#: limit or quantisation, with fixes at 25 Hz.
+#: The models: the preset; a slow controller (0.1 s, whose odometry turn needs libm) with motor
+#: lag, deadband, two periods of latency, coarse encoders and fixes at 3 Hz; a fast one (0.02 s)
+#: without latency, acceleration limit or quantisation, with fixes at 25 Hz; odometry without
+#: fixes (no EKF); odometry without noise; the true pose with motor lag and deadband.
 MODELS: dict[str, Realism] = {
     "realistic": REALISTIC.replace(noise_seed=3),
     "slow-lagged": REALISTIC.replace(
@@ -55,6 +55,17 @@ MODELS: dict[str, Realism] = {
         slip_sigma=0.1,
         fix_rate=25.0,
         noise_seed=7,
+    ),
+    "odometry-no-fixes": REALISTIC.replace(fix_rate=0.0, noise_seed=2),
+    "odometry-no-noise": REALISTIC.replace(wheel_scale_sigma=0.0, slip_sigma=0.0, fix_rate=0.0),
+    "true-pose-lagged": REALISTIC.replace(
+        estimator="true",
+        encoder_ticks=0,
+        wheel_scale_sigma=0.0,
+        slip_sigma=0.0,
+        fix_rate=0.0,
+        motor_tau=0.05,
+        deadband=0.2,
     ),
 }
 #: Each run's own id (noise_ids): small, large and one past 2**32.
@@ -117,7 +128,7 @@ def test_replay_matches_the_kernel_bit_for_bit(name: str, integrator: str) -> No
                 f"{np.abs(got[col] - want).max():.3g}"
             )
         assert int(res.run.arrived[j]) == rep.arrived
-    assert fixes > 0  # the EKF's update ran
+    assert (fixes > 0) == (realism.fix_rate > 0)  # the EKF's update ran, with fixes
 
 
 def test_full_g_is_the_jacobian_of_the_odometry_model() -> None:
