@@ -131,7 +131,16 @@ def nearest(xy, seg_cos, seg_sin, p, last, x, y, near, bound, xr, yr):
     my = y - yr
     if slack >= 0.0 and mx * mx + my * my <= slack * slack:
         return d, bj, side, along, length, near, bound, xr, yr
-    # a full scan: the nearest segment, then the bound on the others
+    return _full_scan(xy, seg_cos, seg_sin, p, last, x, y)
+
+
+@numba.njit(nogil=True, _nrt=False)
+def _full_scan(xy, seg_cos, seg_sin, p, last, x, y):
+    """:func:`nearest` by a scan of every segment: the nearest one, then the bound on the others
+    and a new window around it. Not inlined: the window holds the nearest segment at most
+    steps, and a function of its own is not copied into every kernel that inlines
+    :func:`nearest` (numba's inlining copies the code it inlines, the larger part of a
+    kernel's compile time)."""
     best, bj, side, along, length = _window_min(xy, seg_cos, seg_sin, p, 1, last, x, y)
     near = bj
     lo = max(near - 1, 1)

@@ -306,25 +306,24 @@ def posture_update(x, y, th, c, s, v, w, dt, half_dt, exact, n_cos, n_sinc):
     """Eq. 2 over dt for the held command (v, ω): forward Euler (x += v dt cos θ, …), or the
     exact arc (the chord v dt sinc(ω dt / 2) along the mid-step heading). (c, s) is rotated,
     not recomputed. Returns (x, y, θ, cos θ, sin θ)."""
+    # one cos_sinc for both integrators (half the turn for the exact arc, all of it for Euler):
+    # its Taylor polynomials are the largest part of the inlined code numba copies
+    a = w * half_dt if exact else w * dt
+    ca, sc = cos_sinc(a, n_cos, n_sinc)
+    sa = sc * a
+    u = v * dt
     if exact:
-        a = w * half_dt  # half the turn
-        ca, sc = cos_sinc(a, n_cos, n_sinc)
-        u = v * dt
         u = u * sc  # chord length
-        sa = sc * a
         c, s = rotate(c, s, ca, sa)  # heading at mid-step
         x = x + c * u
         y = y + s * u
         c, s = rotate(c, s, ca, sa)
         th = th + a * 2.0
     else:
-        u = v * dt
         x = x + c * u
         y = y + s * u
-        a = w * dt
         th = th + a
-        ca, sc = cos_sinc(a, n_cos, n_sinc)
-        c, s = rotate(c, s, ca, sc * a)
+        c, s = rotate(c, s, ca, sa)
     return x, y, th, c, s
 
 

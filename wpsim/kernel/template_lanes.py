@@ -56,12 +56,16 @@ def due(ints, lane):
     return True
 
 
-@numba.njit(inline="always")
+@numba.njit(cache=True, nogil=True, _nrt=False)
 def estimate(fs, ints, lane, exact, rpar, keys):
     """The pose the controller sees at a control update of a realistic robot, (x, y, cos θ,
     sin θ): the true pose, or (``rpar[R_ODO]``) the odometry's estimate, first advanced by eq. 2
     from the encoder ticks counted since the last update (with the EKF's prediction, and its
-    update when a fix has arrived, ``rpar[R_FIXES]``)."""
+    update when a fix has arrived, ``rpar[R_FIXES]``).
+
+    Not inlined: it runs once per control period, and as a function of its own it is compiled
+    once per machine instead of into every fused kernel (measured: 22 → 8 s of CPU to compile
+    the built-ins' realistic phase A, under load)."""
     if rpar[st.R_ODO] == 0.0:
         return fs[lane, st.X], fs[lane, st.Y], fs[lane, st.C], fs[lane, st.S]
     step = ints[lane, st.STEP]
@@ -495,10 +499,11 @@ def advance(fs, ints, dead, m, par, rpar, keys):
         integrate(fs, ints, lane, ipar, keys)
 
 
-@numba.njit(inline="always")
+@numba.njit(nogil=True, _nrt=False)
 def _start(fs, ints, mem, glane, dead, lane, r, queue_args, gains, geometry, keys, rpar):
     """Start run ``r`` in ``lane``: its start pose (targeting waypoint 1), sums, controller memory
-    and gains, and a realistic robot's state (:func:`wpsim.kernel.stages.init_real`)."""
+    and gains, and a realistic robot's state (:func:`wpsim.kernel.stages.init_real`). Once per
+    run, so not inlined (its two call sites would each copy it)."""
     prow, x0, y0, th0, c0, s0, nlim = queue_args
     xy, seg_cos, seg_sin, count = geometry
     st.init_lane(fs, ints, lane, r, prow, x0, y0, th0, c0, s0, nlim, xy, seg_cos, seg_sin, count)
