@@ -40,6 +40,7 @@ subcommands are passed in).
 from __future__ import annotations
 
 import contextlib
+import graphlib
 import os
 import queue
 import re
@@ -173,30 +174,21 @@ class MainJob:
             raise ValueError(f"{where}more than one report step: {', '.join(reports)}")
 
     def _cycle(self) -> list[str]:
-        """A cycle of ``after`` edges (names, first repeated at the end), or []."""
-        after = {s.name: s.after for s in self.steps}
-        state: dict[str, int] = {}  # 1: on the current path, 2: done
-        path: list[str] = []
+        """A cycle of ``after`` edges (names, first repeated at the end), or [].
 
-        def visit(name: str) -> list[str]:
-            state[name] = 1
-            path.append(name)
-            for dep in after[name]:
-                if state.get(dep) == 1:
-                    return [*path[path.index(dep) :], dep]
-                if dep not in state:
-                    found = visit(dep)
-                    if found:
-                        return found
-            path.pop()
-            state[name] = 2
-            return []
-
+        graphlib's search walks each node's successors in the order they were added, from the
+        nodes in the order they were first added: with an edge from each step to the steps it
+        runs after, in file order, it finds the cycle a depth-first walk of the file finds."""
+        graph = graphlib.TopologicalSorter()
         for s in self.steps:
-            if s.name not in state:
-                found = visit(s.name)
-                if found:
-                    return found
+            graph.add(s.name)
+        for s in self.steps:
+            for dep in s.after:
+                graph.add(dep, s.name)  # an edge s -> dep: s runs after dep
+        try:
+            graph.prepare()
+        except graphlib.CycleError as exc:
+            return list(exc.args[1])
         return []
 
     # ----------------------------------------------------------------------- reading
