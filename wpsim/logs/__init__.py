@@ -24,18 +24,13 @@ Tables and dtypes: :mod:`wpsim.logs.reader`.
 
 from __future__ import annotations
 
+import os
+
+import polars as pl
+
+from wpsim.logs import shards
 from wpsim.logs.mcapio import LogError
-from wpsim.logs.reader import (
-    LEGS_SCHEMA,
-    RUNS_SCHEMA,
-    TRACE_SCHEMA,
-    Legs,
-    Log,
-    open_log,
-    read_legs,
-    read_runs,
-    scan_trace,
-)
+from wpsim.logs.reader import LEGS_SCHEMA, RUNS_SCHEMA, TRACE_SCHEMA, Legs, Log, open_file
 from wpsim.logs.schemas import LOG_FORMAT, TOPIC_LEGS, TOPIC_METRICS, TOPIC_RUN, TOPIC_TRACE
 from wpsim.logs.writer import PARTIAL_SUFFIX, BatchSink, SweepLog, partial_path, robot_fields
 
@@ -61,3 +56,38 @@ __all__ = [
     "robot_fields",
     "scan_trace",
 ]
+
+
+def open_log(path: str | os.PathLike[str], *, recover: bool = False) -> Log | shards.ShardedLog:
+    """Open a wpsim sweep log and read its runs table.
+
+    Args:
+        path: an MCAP file written by ``wpsim sweep`` (or its ``.partial`` file), or a sharded
+            sweep: its shard directory or a glob of its shards (:mod:`wpsim.logs.shards`),
+            opened as one :class:`~wpsim.logs.shards.ShardedLog` with the same attributes.
+        recover: accept an unfinished file (killed sweep, truncated copy) and use every complete
+            chunk in it. A file whose name ends in ``.partial`` is always read this way.
+
+    Raises:
+        LogError: not MCAP; corrupted; truncated/unfinished without ``recover``; a log of
+            another format version; a channel whose schema wpsim does not know; not a wpsim
+            log. The message names the file.
+    """
+    if shards.is_sharded(path):
+        return shards.open_shards(path, recover=recover)
+    return open_file(path, recover=recover)
+
+
+def read_runs(path: str | os.PathLike[str], *, recover: bool = False) -> pl.DataFrame:
+    """The runs table of a log or sharded sweep (see :func:`open_log`)."""
+    return open_log(path, recover=recover).runs
+
+
+def read_legs(path: str | os.PathLike[str], *, recover: bool = False) -> Legs:
+    """The per-leg statistics of a log (see :meth:`Log.legs`)."""
+    return open_log(path, recover=recover).legs()
+
+
+def scan_trace(path: str | os.PathLike[str], *, recover: bool = False) -> pl.LazyFrame:
+    """The trace table of a log or sharded sweep as a lazy frame (see :meth:`Log.trace`)."""
+    return open_log(path, recover=recover).trace()

@@ -1,9 +1,10 @@
 """Reading a sweep's log into polars: a runs table and a lazy trace table.
 
-:func:`open_log` checks the file (MCAP, complete or recovered, channels with schemas wpsim knows)
-and reads the runs; :meth:`Log.trace` is a :class:`polars.LazyFrame` over the trace that decodes
-only the columns a query uses, chunk by chunk, on a thread pool (zstd releases the GIL), with
-every numeric column a zero-copy :func:`numpy.frombuffer` view of the decompressed chunk.
+:func:`open_file` (reached through :func:`wpsim.logs.open_log`) checks the file (MCAP, complete
+or recovered, channels with schemas wpsim knows) and reads the runs; :meth:`Log.trace` is a
+:class:`polars.LazyFrame` over the trace that decodes only the columns a query uses, chunk by
+chunk, on a thread pool (zstd releases the GIL), with every numeric column a zero-copy
+:func:`numpy.frombuffer` view of the decompressed chunk.
 
 Runs table (:attr:`Log.runs`, one row per run, sorted by run):
 
@@ -78,7 +79,7 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypeVar
+from typing import TypeVar
 
 import numpy as np
 import polars as pl
@@ -96,9 +97,6 @@ from wpsim.logs.mcapio import (
 )
 from wpsim.logs.writer import COLUMNS_NAME, METADATA_NAME, ROBOT_FIELDS
 from wpsim.metrics import METRIC_COLUMNS, SAFETY_COLUMNS
-
-if TYPE_CHECKING:
-    from wpsim.logs.shards import ShardedLog
 
 #: Trace columns and dtypes, in table order.
 TRACE_SCHEMA: dict[str, pl.DataType] = {
@@ -1031,13 +1029,12 @@ def _hostile(path: str) -> Iterator[None]:
         ) from None
 
 
-def open_log(path: str | os.PathLike[str], *, recover: bool = False) -> Log | ShardedLog:
-    """Open a wpsim sweep log and read its runs table.
+def open_file(path: str | os.PathLike[str], *, recover: bool = False) -> Log:
+    """Open one wpsim sweep log file and read its runs table (:func:`wpsim.logs.open_log`
+    also opens a sharded sweep).
 
     Args:
-        path: an MCAP file written by ``wpsim sweep`` (or its ``.partial`` file), or a sharded
-            sweep: its shard directory or a glob of its shards (:mod:`wpsim.logs.shards`),
-            opened as one :class:`~wpsim.logs.shards.ShardedLog` with the same attributes.
+        path: an MCAP file written by ``wpsim sweep`` (or its ``.partial`` file).
         recover: accept an unfinished file (killed sweep, truncated copy) and use every complete
             chunk in it. A file whose name ends in ``.partial`` is always read this way.
 
@@ -1046,10 +1043,6 @@ def open_log(path: str | os.PathLike[str], *, recover: bool = False) -> Log | Sh
             another format version; a channel whose schema wpsim does not know; not a wpsim
             log. The message names the file.
     """
-    from wpsim.logs import shards
-
-    if shards.is_sharded(path):
-        return shards.open_shards(path, recover=recover)
     path = os.fspath(path)
     recover = recover or path.endswith(".partial")
     with _hostile(path):
@@ -1068,18 +1061,3 @@ def open_log(path: str | os.PathLike[str], *, recover: bool = False) -> Log | Sh
         _legs_channel=topics.get(schemas.TOPIC_LEGS),
         _infos=infos,
     )
-
-
-def read_runs(path: str | os.PathLike[str], *, recover: bool = False) -> pl.DataFrame:
-    """The runs table of a log or sharded sweep (see :func:`open_log`)."""
-    return open_log(path, recover=recover).runs
-
-
-def read_legs(path: str | os.PathLike[str], *, recover: bool = False) -> Legs:
-    """The per-leg statistics of a log (see :meth:`Log.legs`)."""
-    return open_log(path, recover=recover).legs()
-
-
-def scan_trace(path: str | os.PathLike[str], *, recover: bool = False) -> pl.LazyFrame:
-    """The trace table of a log or sharded sweep as a lazy frame (see :meth:`Log.trace`)."""
-    return open_log(path, recover=recover).trace()

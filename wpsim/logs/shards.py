@@ -52,7 +52,8 @@ from typing import Any
 import polars as pl
 
 from wpsim.logs.mcapio import LogError
-from wpsim.logs.writer import PARTIAL_SUFFIX
+from wpsim.logs.reader import RUNS_SCHEMA, TRACE_SCHEMA, Legs, Log, open_file
+from wpsim.logs.writer import NS, PARTIAL_SUFFIX
 
 __all__ = [
     "FORMAT",
@@ -375,8 +376,8 @@ class ShardedLog:
     problem: str | None
     metadata: dict[str, str]
     runs: pl.DataFrame
-    shards: list[Any]
-    _legs: Any = field(default=None, repr=False)
+    shards: list[Log]
+    _legs: Legs | None = field(default=None, repr=False)
 
     @property
     def n_runs(self) -> int:
@@ -408,20 +409,16 @@ class ShardedLog:
     def trace_schema(self) -> dict[str, pl.DataType]:
         """The trace table's columns: the union of the shards' (:attr:`wpsim.logs.Log.
         trace_schema`), in first-seen order."""
-        from wpsim.logs.reader import TRACE_SCHEMA
-
         schema: dict[str, pl.DataType] = dict(TRACE_SCHEMA)
         for s in self.shards:
             for name, dtype in s.trace_schema.items():
                 schema.setdefault(name, dtype)
         return schema
 
-    def legs(self) -> Any:
+    def legs(self) -> Legs:
         """The per-leg statistics of every shard as one :class:`wpsim.logs.Legs` (rows sorted
         by run, then leg; each shard's histograms follow the previous shard's), read once."""
         if self._legs is None:
-            from wpsim.logs.reader import Legs
-
             merged = Legs.concat([(i, s.legs()) for i, s in enumerate(self.shards)])
             table = merged.table.drop("source", strict=False).sort(
                 "run", "leg", maintain_order=True
@@ -446,22 +443,20 @@ class ShardedLog:
             parts.append(lf.select(list(schema)))
         return pl.concat(parts, how="vertical")
 
-    def __iter__(self) -> Iterator[Any]:
+    def __iter__(self) -> Iterator[Log]:
         return iter(self.shards)
 
 
-def _last_time(log: Any) -> int:
+def _last_time(log: Log) -> int:
     """The latest log time in a shard, ns (its chunks' message end times)."""
     return max((int(c.end) for c in log._mcap.chunks), default=0)
 
 
-def _origins(logs: Sequence[Any]) -> list[int]:
+def _origins(logs: Sequence[Log]) -> list[int]:
     """Where each shard starts on the sweep's time line, ns: shard 0 at 0, shard k at the next
     whole second after shard k − 1's last message, the rule by which batch k follows batch
     k − 1 in one file (:mod:`wpsim.logs.writer`), so that a sweep's runs table is the same bit
     for bit, ``log_start``/``log_end`` included, as one file or as shards."""
-    from wpsim.logs.writer import NS
-
     out, origin = [], 0
     for i in range(len(logs)):
         if i:
@@ -481,15 +476,13 @@ def open_shards(path: str | os.PathLike[str], *, recover: bool = False) -> Shard
         LogError: not a shard directory, no match, an unfinished sweep without ``recover``, a
             bad shard (naming it), or a run in two shards.
     """
-    from wpsim.logs.reader import RUNS_SCHEMA, open_log
-
     path = os.fspath(path)
     files, problem = shard_files(path, recover=recover)
     logs = []
     skipped = []
     for f in files:
         try:
-            logs.append(open_log(f, recover=recover))
+            logs.append(open_file(f, recover=recover))
         except LogError:
             # an attempt killed before it wrote a readable chunk holds no run: left out
             if not (recover and _ATTEMPT.match(os.path.basename(f))):
