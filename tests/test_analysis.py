@@ -11,6 +11,7 @@ import polars as pl
 import pytest
 
 from tests.logs.conftest import TRACE_FLOATS, run_info, write_hand_log
+from tests.trace_reference import recompute_metrics, turn_table_from_trace
 from wpsim import analysis
 from wpsim.cli import main
 from wpsim.logs import open_log
@@ -18,20 +19,22 @@ from wpsim.metrics import METRIC_COLUMNS, RunMetrics
 
 
 def test_t_quantiles_match_tables() -> None:
-    # Student-t 97.5 % points from standard tables
-    for df, t in [
-        (1, 12.706204736),
-        (2, 4.302652730),
-        (5, 2.570581836),
-        (10, 2.228138852),
-        (30, 2.042272456),
-        (1000, 1.962339),
-    ]:
-        assert analysis.t_quantile(0.975, df) == pytest.approx(t, rel=1e-6)
-    assert analysis.t_quantile(0.025, 4) == pytest.approx(-2.776445105, rel=1e-8)
-    assert analysis.t_cdf(0.0, 3) == pytest.approx(0.5)
-    with pytest.raises(ValueError, match="0 < p < 1"):
-        analysis.t_quantile(1.0, 3)
+    """The intervals' t_{0.975, n−1} (scipy) are the standard tables' 97.5 % points; none for
+    n < 2."""
+    table = {  # degrees of freedom: Student-t 97.5 % point
+        1: 12.706204736,
+        2: 4.302652730,
+        5: 2.570581836,
+        10: 2.228138852,
+        30: 2.042272456,
+        1000: 1.962339,
+    }
+    got = analysis._t_table([1, *(df + 1 for df in table), 3, None])
+    assert got["_n"].to_list() == sorted({1, 3, *(df + 1 for df in table)})
+    t = dict(zip(got["_n"].to_list(), got["_t"].to_list(), strict=True))
+    assert t[1] is None
+    for df, value in table.items():
+        assert t[df + 1] == pytest.approx(value, rel=1e-6)
 
 
 def _wilson(k: int, n: int) -> tuple[float, float]:
@@ -171,7 +174,7 @@ def test_turn_table_by_hand(hand_log: str) -> None:
     assert new["max_abs_cross_track"] == 5.0
     # [2,2,3,4,4,5] at 0.95·5 = 4.75, from the |T| histograms: within half a bin (2^-9)
     assert new["p95_abs_cross_track"] == pytest.approx(4.75, rel=2.0**-9)
-    exact = analysis.turn_table_from_trace(log.runs, log.trace(), bin_width=10.0)
+    exact = turn_table_from_trace(log.runs, log.trace(), bin_width=10.0)
     assert exact.filter(pl.col("controller") == "new")["p95_abs_cross_track"].item() == 4.75
     assert exact.drop("p95_abs_cross_track").equals(table.drop("p95_abs_cross_track"))
     assert (new["n_arrived"], new["arrival_rate"]) == (1, 0.5)
@@ -255,14 +258,11 @@ def test_angular_effort_and_gain_sets_by_hand(tmp_path: Path) -> None:
     assert got["default"]["angular_effort"] == pytest.approx(0.3)
     assert got["tuned"]["angular_effort"] == pytest.approx(0.6)
     # the segments plus the first leg add up to the run's Σ|Δω| (recomputed = logged)
-    again = analysis.recompute_metrics(log.runs, log.trace())
+    again = recompute_metrics(log.runs, log.trace())
     assert again["angular_effort"].to_list() == pytest.approx([0.8, 1.6])
     scen = analysis.scenario_table(log.runs)
     assert scen["gain_set"].to_list() == ["default", "tuned"]
     assert scen["angular_effort"].to_list() == pytest.approx([0.8, 1.6])
-    bins, _ = analysis.report_turn_bins(log.runs)
-    effort = bins.filter(pl.col("metric") == "angular_effort")
-    assert effort["gain_set"].to_list() == ["default", "tuned"]
 
 
 def test_scenario_table_by_hand(hand_log: str) -> None:
@@ -277,19 +277,6 @@ def test_scenario_table_by_hand(hand_log: str) -> None:
     assert new["max_cross_track"] == 5.0
     assert new["arrival_rate"] == 0.5
     assert new["time_to_goal"] == pytest.approx(0.05)
-
-
-def test_report_turn_bins_by_hand(hand_log: str) -> None:
-    log = open_log(hand_log)
-    table, sentence = analysis.report_turn_bins(log.runs)
-    assert "sharpest turn" in sentence
-    got = {(r["controller"], r["metric"], r["turn_lo"]): r for r in table.iter_rows(named=True)}
-    assert got[("new", "mean_cross_track", 90.0)]["mean"] == 3.0
-    assert got[("new", "arrival_rate", 90.0)]["mean"] == 0.5
-    assert got[("new", "arrival_rate", 90.0)]["ci_low"] == pytest.approx(0.0945312, abs=1e-6)
-    assert got[("standard", "max_cross_track", 130.0)]["mean"] == 9.0  # its sharpest is 135°
-    assert got[("new", "time_to_goal", 90.0)]["n"] == 1
-    assert got[("new", "mean_cross_track", 90.0)]["turn_deg"] == 95.0
 
 
 def test_aggregate_cli_writes_and_prints_the_tables(

@@ -38,8 +38,7 @@ Definitions (all numbers come from the logs of :mod:`wpsim.logs`):
 :func:`turn_table` builds the per-turn table from the runs and the per-leg statistics of the logs
 (``/wpsim/legs``, :class:`wpsim.logs.Legs`), never from the trace; :func:`scenario_table` the
 whole-run table (eq. 12 and 13 as logged per run) per controller and scenario;
-:func:`waypoint_segments` and :func:`recompute_metrics` recompute the per-leg and per-run
-statistics from a trace (to check a log: the tests compare them with what is logged).
+the tests recompute both from a trace (``tests/trace_reference.py``) to check a log.
 The polars pipelines are lazy; only the tiny per-group tables are finished eagerly (the
 t-quantiles depend on each group's size).
 
@@ -47,21 +46,21 @@ t-quantiles depend on each group's size).
 standing for its middle): the order statistics of the pooled samples are located exactly in
 the merged histogram and interpolated linearly, as polars' ``quantile(0.95, "linear")`` does on
 the samples, so it differs from that by at most half a bin, 2^-9 = 0.2 % (checked by
-``tests/test_analysis.py``). Every other column equals the trace-based computation to 1e-9.
+``tests/test_analysis.py``). Every other column equals the trace-based computation to 1e-9
+(``tests/logs/test_lean.py``).
 
 Bit for bit. The tables depend on the runs alone, not on how a sweep was partitioned or its
 log laid out (one file, shards, threads): means over runs take the runs sorted by run id
-(then log), the histograms behind p95 are merged as integer counts, sums over trace samples
-(:func:`turn_table_from_trace`) are exact (:func:`_exact_sum`, so the batches the trace is
-read in never change them), and aggregations run on polars' in-memory engine
-(:data:`ENGINE`).
+(then log), the histograms behind p95 are merged as integer counts, and aggregations run on
+polars' in-memory engine (:data:`ENGINE`). The intervals' quantiles are scipy's
+(``scipy.stats``).
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -76,10 +75,6 @@ if TYPE_CHECKING:
 #: tables differing in the last bits, 4 times in 40); the in-memory engine sums each group in
 #: row order.
 ENGINE = "in-memory"
-#: Fixed point of the exact trace sums: values are summed as integers of 2^-64 (Int128).
-EXACT_SCALE = 2.0**64
-#: z for a two-sided 95 % interval.
-Z95 = 1.959963984540054
 #: Default turn-bin width, degrees.
 BIN_WIDTH = 10.0
 
@@ -87,80 +82,16 @@ BIN_WIDTH = 10.0
 # --------------------------------------------------------------------------- statistics
 
 
-def _betacf(a: float, b: float, x: float) -> float:
-    """Continued fraction of the regularized incomplete beta function (modified Lentz)."""
-    tiny = 1e-300
-    qab, qap, qam = a + b, a + 1.0, a - 1.0
-    c, d = 1.0, 1.0 - qab * x / qap
-    d = 1.0 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 400):
-        m2 = 2 * m
-        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        h *= d * c
-        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        delta = d * c
-        h *= delta
-        if abs(delta - 1.0) < 1e-16:
-            break
-    return h
-
-
-def betainc(a: float, b: float, x: float) -> float:
-    """The regularized incomplete beta function I_x(a, b), 0 ≤ x ≤ 1."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    ln = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
-    front = math.exp(ln)
-    if x < (a + 1.0) / (a + b + 2.0):
-        return front * _betacf(a, b, x) / a
-    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
-
-
-def t_cdf(t: float, df: float) -> float:
-    """P(T ≤ t) for Student's t with ``df`` degrees of freedom."""
-    tail = 0.5 * betainc(df / 2.0, 0.5, df / (df + t * t))
-    return 1.0 - tail if t > 0 else tail
-
-
-def t_quantile(p: float, df: float) -> float:
-    """The p-quantile of Student's t (0 < p < 1, df > 0), by bisection on :func:`t_cdf`."""
-    if not 0.0 < p < 1.0 or df <= 0:
-        raise ValueError(f"t_quantile needs 0 < p < 1 and df > 0, got p={p}, df={df}")
-    if p < 0.5:
-        return -t_quantile(1.0 - p, df)
-    lo, hi = 0.0, 1.0
-    while t_cdf(hi, df) < p:
-        hi *= 2.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if t_cdf(mid, df) < p:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo <= 1e-13 * hi:
-            break
-    return 0.5 * (lo + hi)
-
-
 def _t_table(sizes: Sequence[int]) -> pl.DataFrame:
-    """t_{0.975, n−1} for each sample size n ≥ 2 in ``sizes`` (null for n < 2)."""
+    """t_{0.975, n−1} (``scipy.stats.t.ppf``) for each sample size n ≥ 2 in ``sizes`` (null
+    for n < 2)."""
+    from scipy.stats import t
+
     values = sorted({int(n) for n in sizes if n is not None})
+    df = np.array(values, dtype=np.float64) - 1.0
+    quantiles = t.ppf(0.975, np.where(df >= 1.0, df, np.nan))
     return pl.DataFrame(
-        {
-            "_n": values,
-            "_t": [t_quantile(0.975, n - 1) if n >= 2 else None for n in values],
-        },
+        {"_n": values, "_t": pl.Series(quantiles, dtype=pl.Float64).fill_nan(None)},
         schema={"_n": pl.UInt32, "_t": pl.Float64},
     )
 
@@ -176,25 +107,16 @@ def _with_t_interval(lf: pl.LazyFrame, name: str, n: str) -> pl.LazyFrame:
 
 
 def _wilson(k: pl.Expr, n: pl.Expr, which: str) -> pl.Expr:
-    """Wilson score interval bound (``which`` = "low" or "high") for k successes of n."""
+    """Wilson score interval bound (``which`` = "low" or "high") for k successes of n (95 %)."""
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.975))
     nf = n.cast(pl.Float64)
     p = k.cast(pl.Float64) / nf
-    z2 = Z95 * Z95
+    z2 = z * z
     centre = (p + z2 / (2 * nf)) / (1 + z2 / nf)
-    half = Z95 * (p * (1 - p) / nf + z2 / (4 * nf * nf)).sqrt() / (1 + z2 / nf)
+    half = z * (p * (1 - p) / nf + z2 / (4 * nf * nf)).sqrt() / (1 + z2 / nf)
     return centre - half if which == "low" else centre + half
-
-
-def _exact_sum(expr: pl.Expr) -> pl.Expr:
-    """The sum of ``expr`` (finite floats) as an exact Int128 of :data:`EXACT_SCALE` units:
-    each value rounded to 2^-64 (a change below 1e-19 mm for the trace's values), then summed
-    without rounding, so that the sum does not depend on the order or the batches the values
-    come in. :func:`_from_exact` turns it back into a float."""
-    return (expr * EXACT_SCALE).cast(pl.Int128).sum()
-
-
-def _from_exact(name: str) -> pl.Expr:
-    return (pl.col(name).cast(pl.Float64) / EXACT_SCALE).alias(name)
 
 
 def _by_run(lf: pl.LazyFrame, *more: str) -> pl.LazyFrame:
@@ -333,137 +255,6 @@ def segments(runs: pl.DataFrame, *, bin_width: float = BIN_WIDTH) -> pl.LazyFram
     )
 
 
-#: Trace rows per batch of the one-pass scan of :func:`waypoint_segments` (~40 MB of columns).
-SCAN_BATCH_ROWS = 1 << 20
-
-
-def _trace_batches(trace: pl.LazyFrame) -> Iterator[pl.DataFrame]:
-    """The trace in logged order, in batches of about :data:`SCAN_BATCH_ROWS` rows (the whole
-    frame at once on polars releases without ``LazyFrame.collect_batches``)."""
-    if hasattr(trace, "collect_batches"):
-        yield from trace.collect_batches(chunk_size=SCAN_BATCH_ROWS, maintain_order=True)
-    else:  # pragma: no cover - older polars
-        yield trace.collect()
-
-
-def waypoint_segments(
-    runs: pl.DataFrame, trace: pl.LazyFrame, *, pool: pl.DataFrame | None = None
-) -> tuple[pl.DataFrame, pl.DataFrame | None]:
-    """Per run and active-waypoint stretch of the trace, from one pass over it in batches (so
-    memory stays small however long the trace is); complete runs only.
-
-    Returns ``(stretches, pooled)``. ``stretches`` has one row per (``source``, ``run``,
-    ``k``), k = active waypoint − 1 (the turn at waypoint k; 0 is the first leg): ``samples``,
-    ``sum_t`` = Σ|T| (mm), ``sum_dv`` = Σ|v − v_r| (mm/s), ``max_t`` = max |T| (mm) and
-    ``effort`` = Σ|ω_i − ω_{i−1}| over the stretch's samples, the first one's difference taken
-    to the sample before it (rad/s; 0 for a run's first sample), so that a run's stretches add
-    up to its logged ``angular_effort``. With ``pool`` (columns ``source``, ``run``, ``k``,
-    ``group`` UInt32), ``pooled`` holds ``group`` and ``abs_t`` (|T|, mm) of every sample of
-    those stretches, for pooled quantiles.
-
-    Raises:
-        ValueError: a run's samples are not consecutive steps in logged order (a trace that
-            was not written by wpsim sweep, or rows dropped).
-    """
-    keys = ["source", "run"]
-    info = (
-        _with_source(runs.lazy())
-        .filter(pl.col("complete"))
-        .select(*keys, pl.col("v_ref").cast(pl.Float64))
-        .collect()
-    )
-    v_refs = info["v_ref"].unique()
-    columns = ("source", "run", "step", "waypoint", "cross_track", "v", "omega")
-    k = (pl.col("waypoint").cast(pl.Int64) - 1).alias("k")
-    parts: list[pl.DataFrame] = []
-    pooled: list[pl.DataFrame] = []
-    for batch in _trace_batches(_with_source(trace).select(columns)):
-        # complete runs only; |v - v_r| with the run's v_r (a literal when all runs share it)
-        if v_refs.len() == 1:
-            df = batch.filter(pl.struct(keys).is_in(info.select(pl.struct(keys)).to_series()))
-            dv = (pl.col("v") - v_refs[0]).abs()
-        else:
-            df = batch.join(info, on=keys, how="inner")
-            dv = (pl.col("v") - pl.col("v_ref")).abs()
-        # Within a group, polars keeps the rows in frame order: each run's steps ascending.
-        parts.append(
-            df.group_by(*keys, k).agg(
-                pl.len().alias("samples"),
-                _exact_sum(pl.col("cross_track").abs()).alias("sum_t"),
-                _exact_sum(dv).alias("sum_dv"),
-                pl.col("cross_track").abs().max().alias("max_t"),
-                _exact_sum(pl.col("omega").diff().abs().fill_null(0.0)).alias("_inner"),
-                pl.col("step").first().cast(pl.Int64).alias("_first_step"),
-                pl.col("step").last().cast(pl.Int64).alias("_last_step"),
-                pl.col("omega").first().alias("_first_w"),
-                pl.col("omega").last().alias("_last_w"),
-            )
-        )
-        if pool is not None:
-            pooled.append(
-                df.select(*keys, k, pl.col("cross_track").abs().alias("abs_t"))
-                .join(pool, on=[*keys, "k"], how="inner")
-                .select("group", "abs_t")
-            )
-    stretches = _join_pieces(parts, keys)
-    if pool is None:
-        return stretches, None
-    values = (
-        pl.concat(pooled)
-        if pooled
-        else pl.DataFrame(schema={"group": pl.UInt32, "abs_t": pl.Float64})
-    )
-    return stretches, values
-
-
-def _join_pieces(parts: list[pl.DataFrame], keys: list[str]) -> pl.DataFrame:
-    """The stretches of :func:`waypoint_segments` from its per-batch pieces ``parts``: a
-    stretch cut by a batch boundary is summed back, and its ω jump across the cut is added to
-    its effort. ValueError if a run's pieces are not consecutive steps."""
-    schema = {"source": pl.UInt32, "run": pl.UInt32, "k": pl.Int64, "samples": pl.UInt32}
-    schema |= {c: pl.Float64 for c in ("sum_t", "sum_dv", "max_t", "effort")}
-    if not parts:
-        return pl.DataFrame(schema=schema)
-    # The pieces of a run (one per stretch and batch), in step order: each must start one
-    # step after the one before ends, and adds the jump from that one's last ω.
-    pieces = (
-        pl.concat(parts)
-        .sort(*keys, "_first_step")
-        .with_columns(
-            pl.col("_last_step").shift(1).over(keys).alias("_prev_step"),
-            pl.col("_last_w").shift(1).over(keys).alias("_prev_w"),
-        )
-    )
-    bad = pieces.filter(
-        (pl.col("_last_step") - pl.col("_first_step") + 1 != pl.col("samples"))
-        | pl.when(pl.col("_prev_step").is_null())
-        .then(pl.col("_first_step") != 0)
-        .otherwise(pl.col("_first_step") != pl.col("_prev_step") + 1)
-    )
-    if bad.height:
-        r = bad.row(0, named=True)
-        raise ValueError(
-            f"trace of run {r['run']} (log {r['source']}): the steps from "
-            f"{r['_first_step']} are not consecutive in logged order after step "
-            f"{r['_prev_step']}; the per-turn tables need every step of a run, in order"
-        )
-    # exact sums (Int128 of 2^-64), turned into floats once the pieces are added up
-    jump = (pl.col("_first_w") - pl.col("_prev_w")).abs().fill_null(0.0) * EXACT_SCALE
-    return (
-        pieces.with_columns((pl.col("_inner") + jump.cast(pl.Int128)).alias("effort"))
-        .group_by(*keys, "k")
-        .agg(
-            pl.col("samples").sum(),
-            pl.col("sum_t").sum(),
-            pl.col("sum_dv").sum(),
-            pl.col("max_t").max(),
-            pl.col("effort").sum(),
-        )
-        .with_columns(_from_exact("sum_t"), _from_exact("sum_dv"), _from_exact("effort"))
-        .sort(*keys, "k")
-    )
-
-
 def leg_stretches(runs: pl.DataFrame, legs: Legs) -> pl.DataFrame:
     """The stretches of :func:`waypoint_segments` (same columns: ``source``, ``run``, ``k``,
     ``samples``, ``sum_t``, ``sum_dv``, ``max_t``, ``effort``) from the logged per-leg
@@ -567,49 +358,45 @@ def turn_table(
             "turn_table takes the logs' per-leg statistics (wpsim.logs.Log.legs(), or "
             "wpsim.analysis.load(...).legs), not a trace"
         )
-    keys = ["controller", "gain_set", "robot_model", "turn_lo", "turn_hi"]
-    seg = (
+    seg = grouped_segments(runs, bin_width)
+    per_segment = leg_stretches(runs, legs).join(seg, on=["source", "run", "k"], how="inner")
+    if safety:
+        dt = _with_source(runs.lazy()).select("source", "run", "dt").collect()
+        per_segment = per_segment.join(dt, on=["source", "run"], how="left").with_columns(
+            (pl.col("samples_outside_corridor") * pl.col("dt")).alias("seg_out_t")
+        )
+    return summarise_turns(runs, per_segment, _turn_p95(legs, seg, per_segment), safety=safety)
+
+
+#: The groups of :func:`turn_table`.
+TURN_KEYS = ("controller", "gain_set", "robot_model", "turn_lo", "turn_hi")
+
+
+def grouped_segments(runs: pl.DataFrame, bin_width: float) -> pl.DataFrame:
+    """The turn segments of :func:`segments` (``source``, ``run``, ``k``, :data:`TURN_KEYS`)
+    with ``group`` (UInt32), a number per group of :data:`TURN_KEYS`."""
+    keys = list(TURN_KEYS)
+    return (
         segments(runs, bin_width=bin_width)
         .select("source", "run", "k", *keys)
         .collect()
         .with_columns(pl.struct(keys).rank("dense").cast(pl.UInt32).alias("group"))
     )
-    stretches = leg_stretches(runs, legs)
-    dt = _with_source(runs.lazy()).select("source", "run", "dt").collect()
-    per_segment = (
-        stretches.join(seg, on=["source", "run", "k"], how="inner")
-        .join(dt, on=["source", "run"], how="left")
-        .with_columns(
-            (pl.col("sum_t") / pl.col("samples")).alias("seg_t"),
-            (pl.col("sum_dv") / pl.col("samples")).alias("seg_dv"),
-            (pl.col("samples_outside_corridor") * pl.col("dt")).alias("seg_out_t"),
-        )
-    )
-    groups = _turn_groups(runs, per_segment, keys)
-    p95_table = _turn_p95(legs, seg, per_segment, keys)
-    table = (
-        groups.collect(engine=ENGINE)
-        .join(p95_table, on=keys, how="left")
-        .with_columns(_arrival_columns())
-    )
-    table = _finish(
-        table,
-        [
-            ("mean_cross_track", "n_runs"),
-            ("mean_velocity_error", "n_runs"),
-            ("angular_effort", "n_runs"),
-            ("time_to_goal", "n_arrived"),
-            *((c, "n_runs") for c in _SAFETY_T),
-        ],
-    )
-    columns = (*with_model_column(TURN_COLUMNS), *(TURN_SAFETY_COLUMNS if safety else ()))
-    return _models_shown(table.select(columns).sort(keys))
 
 
-def _turn_groups(runs: pl.DataFrame, per_segment: pl.DataFrame, keys: list[str]) -> pl.LazyFrame:
-    """:func:`turn_table`'s columns but the p95, one row per group of ``keys``, from its turn
-    segments (``seg_t``, ``seg_dv``: eq. 12, eq. 13 per segment): averaged per run and bin, then
-    over the runs."""
+def summarise_turns(
+    runs: pl.DataFrame, per_segment: pl.DataFrame, p95: pl.DataFrame, *, safety: bool
+) -> pl.DataFrame:
+    """:func:`turn_table` from its turn segments ``per_segment`` (:func:`grouped_segments`
+    joined with each segment's ``samples``, ``sum_t`` mm, ``sum_dv`` mm/s, ``max_t`` mm and
+    ``effort`` rad/s; with ``safety`` also its safety columns and ``seg_out_t`` s) and the
+    ``p95_abs_cross_track`` of each group of :data:`TURN_KEYS` in ``p95``: eq. 12 and 13 per
+    segment, averaged per run and bin, then over the runs, with the intervals."""
+    keys = list(TURN_KEYS)
+    per_segment = per_segment.with_columns(
+        (pl.col("sum_t") / pl.col("samples")).alias("seg_t"),
+        (pl.col("sum_dv") / pl.col("samples")).alias("seg_dv"),
+    )
     outcome = _with_source(runs.lazy()).select("source", "run", "arrived", "time_to_goal")
     per_run = (
         _by_run(per_segment.lazy(), "k")
@@ -621,11 +408,11 @@ def _turn_groups(runs: pl.DataFrame, per_segment: pl.DataFrame, keys: list[str])
             pl.col("seg_dv").mean().alias("run_dv"),
             pl.col("effort").mean().alias("run_effort"),
             pl.col("max_t").max().alias("max_t"),
-            *_safety_per_run(),
+            *(_safety_per_run() if safety else ()),
         )
         .join(outcome, on=["source", "run"], how="left")
     )
-    return (
+    groups = (
         _by_run(per_run)
         .group_by(keys, maintain_order=True)
         .agg(
@@ -638,17 +425,28 @@ def _turn_groups(runs: pl.DataFrame, per_segment: pl.DataFrame, keys: list[str])
             pl.col("arrived").sum().cast(pl.UInt32).alias("n_arrived"),
             *_mean_sd("time_to_goal", "time_to_goal"),
             pl.col("max_t").max().alias("max_abs_cross_track"),
-            *_safety_per_group(),
+            *(_safety_per_group() if safety else ()),
         )
+        .collect(engine=ENGINE)
     )
+    table = _finish(
+        groups.join(p95, on=keys, how="left").with_columns(_arrival_columns()),
+        [
+            ("mean_cross_track", "n_runs"),
+            ("mean_velocity_error", "n_runs"),
+            ("angular_effort", "n_runs"),
+            ("time_to_goal", "n_arrived"),
+            *(((c, "n_runs") for c in _SAFETY_T) if safety else ()),
+        ],
+    )
+    columns = (*with_model_column(TURN_COLUMNS), *(TURN_SAFETY_COLUMNS if safety else ()))
+    return _models_shown(table.select(columns).sort(keys))
 
 
-def _turn_p95(
-    legs: Legs, seg: pl.DataFrame, per_segment: pl.DataFrame, keys: list[str]
-) -> pl.DataFrame:
-    """``p95_abs_cross_track`` (mm) per group of ``keys``: the 0.95-quantile of |T| over the
-    pooled samples of the group's legs (:func:`pooled_quantile`)."""
-    group_ids = seg.select(*keys, "group").unique()
+def _turn_p95(legs: Legs, seg: pl.DataFrame, per_segment: pl.DataFrame) -> pl.DataFrame:
+    """``p95_abs_cross_track`` (mm) per group of :data:`TURN_KEYS`: the 0.95-quantile of |T|
+    over the pooled samples of the group's legs (:func:`pooled_quantile`)."""
+    group_ids = seg.select(*TURN_KEYS, "group").unique()
     n_groups = int(seg["group"].max() or 0) + 1
     # each logged leg's group (−1: not a turn segment of a complete run), in the legs' order
     leg_group = (
@@ -714,77 +512,6 @@ def _safety_per_group() -> list[pl.Expr]:
         *_mean_sd("run_out_t", "time_outside_corridor"),
         *_mean_sd("run_out_d", "distance_outside_corridor"),
     ]
-
-
-def turn_table_from_trace(
-    runs: pl.DataFrame, trace: pl.LazyFrame, *, bin_width: float = BIN_WIDTH
-) -> pl.DataFrame:
-    """:func:`turn_table` computed from a trace instead of the logged legs (the former
-    definition, reading every sample; p95 exact): to check a log, and the legs' p95."""
-    keys = ["controller", "gain_set", "robot_model", "turn_lo", "turn_hi"]
-    seg = (
-        segments(runs, bin_width=bin_width)
-        .select("source", "run", "k", *keys)
-        .collect()
-        .with_columns(pl.struct(keys).rank("dense").cast(pl.UInt32).alias("group"))
-    )
-    stretches, values = waypoint_segments(
-        runs, trace, pool=seg.select("source", "run", "k", "group")
-    )
-    per_segment = stretches.join(seg, on=["source", "run", "k"], how="inner").with_columns(
-        (pl.col("sum_t") / pl.col("samples")).alias("seg_t"),
-        (pl.col("sum_dv") / pl.col("samples")).alias("seg_dv"),
-    )
-    outcome = _with_source(runs.lazy()).select("source", "run", "arrived", "time_to_goal")
-    per_run = (
-        _by_run(per_segment.lazy(), "k")
-        .group_by("source", "run", *keys, maintain_order=True)
-        .agg(
-            pl.len().alias("segments"),
-            pl.col("samples").sum().alias("samples"),
-            pl.col("seg_t").mean().alias("run_t"),
-            pl.col("seg_dv").mean().alias("run_dv"),
-            pl.col("effort").mean().alias("run_effort"),
-            pl.col("max_t").max().alias("max_t"),
-        )
-        .join(outcome, on=["source", "run"], how="left")
-    )
-    groups = (
-        _by_run(per_run)
-        .group_by(keys, maintain_order=True)
-        .agg(
-            pl.len().cast(pl.UInt32).alias("n_runs"),
-            pl.col("segments").sum().cast(pl.UInt32).alias("n_segments"),
-            pl.col("samples").sum().cast(pl.UInt64).alias("n_samples"),
-            *_mean_sd("run_t", "mean_cross_track"),
-            *_mean_sd("run_dv", "mean_velocity_error"),
-            *_mean_sd("run_effort", "angular_effort"),
-            pl.col("arrived").sum().cast(pl.UInt32).alias("n_arrived"),
-            *_mean_sd("time_to_goal", "time_to_goal"),
-            pl.col("max_t").max().alias("max_abs_cross_track"),
-        )
-    )
-    p95 = (
-        values.group_by("group")  # type: ignore[union-attr]
-        .agg(pl.col("abs_t").quantile(0.95, interpolation="linear").alias("p95_abs_cross_track"))
-        .join(seg.select(*keys, "group").unique(), on="group", how="inner")
-        .drop("group")
-    )
-    table = (
-        groups.collect(engine=ENGINE)
-        .join(p95, on=keys, how="left")
-        .with_columns(_arrival_columns())
-    )
-    table = _finish(
-        table,
-        [
-            ("mean_cross_track", "n_runs"),
-            ("mean_velocity_error", "n_runs"),
-            ("angular_effort", "n_runs"),
-            ("time_to_goal", "n_arrived"),
-        ],
-    )
-    return _models_shown(table.select(with_model_column(TURN_COLUMNS)).sort(keys))
 
 
 #: Column order of :func:`turn_table` (``robot_model`` follows ``gain_set`` when shown).
@@ -908,131 +635,6 @@ def scenario_table(runs: pl.DataFrame, *, safety: bool = False) -> pl.DataFrame:
     )
     columns = (*with_model_column(SCENARIO_COLUMNS), *(SCENARIO_SAFETY_COLUMNS if safety else ()))
     return _models_shown(table.select(columns).sort(keys))
-
-
-def recompute_metrics(runs: pl.DataFrame, trace: pl.LazyFrame) -> pl.DataFrame:
-    """Per-run metrics recomputed from the trace, with the simulator's definitions
-    (:mod:`wpsim.metrics`): n = samples − 1 (at least 1), ``mean_cross_track`` = Σ|T|/n
-    (eq. 12), ``mean_velocity_error`` = Σ|v − v_r|/n (eq. 13), ``max_cross_track``,
-    ``rms_cross_track`` = √(ΣT²/(n+1)), ``angular_effort`` = Σ|Δω|, ``steps`` = n and
-    ``time_to_goal`` = n·dt if arrived. Columns ``source`` (if present), ``run`` and those."""
-    key = ["source", "run"] if "source" in runs.columns else ["run"]
-    info = runs.lazy().select(*key, "v_ref", "dt", "arrived")
-    per = (
-        trace.select(*key, "step", "cross_track", "v", "omega")
-        .join(info, on=key, how="inner")
-        .sort(*key, "step")  # after the join, which need not keep the order
-        .group_by(key, maintain_order=True)
-        .agg(
-            (pl.len() - 1).cast(pl.Int64).alias("steps"),
-            pl.col("cross_track").abs().sum().alias("_sum_t"),
-            (pl.col("v") - pl.col("v_ref")).abs().sum().alias("_sum_dv"),
-            pl.col("cross_track").abs().max().alias("max_cross_track"),
-            (pl.col("cross_track") ** 2).mean().sqrt().alias("rms_cross_track"),
-            pl.col("omega").diff().abs().sum().alias("angular_effort"),
-            pl.col("dt").first().alias("_dt"),
-            pl.col("arrived").first().alias("_arrived"),
-        )
-        .with_columns(pl.max_horizontal(pl.col("steps"), pl.lit(1)).cast(pl.Float64).alias("_n"))
-        .with_columns(
-            (pl.col("_sum_t") / pl.col("_n")).alias("mean_cross_track"),
-            (pl.col("_sum_dv") / pl.col("_n")).alias("mean_velocity_error"),
-            pl.when(pl.col("_arrived"))
-            .then(pl.col("steps") * pl.col("_dt"))
-            .otherwise(None)
-            .alias("time_to_goal"),
-        )
-        .select(
-            *key,
-            "steps",
-            "mean_cross_track",
-            "mean_velocity_error",
-            "max_cross_track",
-            "rms_cross_track",
-            "angular_effort",
-            "time_to_goal",
-        )
-        .sort(key)
-    )
-    return per.collect()
-
-
-# --------------------------------------------------------------------------- for reports
-
-
-def report_turn_bins(
-    runs: pl.DataFrame, *, bin_width: float = BIN_WIDTH
-) -> tuple[pl.DataFrame, str]:
-    """Per-run metrics (as logged) binned by each run's sharpest turn, in long form.
-
-    Columns: ``controller``, ``gain_set``, ``robot_model`` (left out when every run is of
-    the ideal model), ``metric`` (mean_cross_track mm, mean_velocity_error
-    mm/s, max_cross_track mm, angular_effort rad/s, time_to_goal s over arrived runs,
-    arrival_rate), ``turn_lo``,
-    ``turn_hi``, ``turn_deg`` (bin centre, degrees), ``n`` (runs), ``mean``, ``ci_low``,
-    ``ci_high`` (t-interval over runs; Wilson for the arrival rate). Also returns a sentence
-    saying how runs were binned. Runs without an interior waypoint are left out.
-    """
-    complete = runs.filter(pl.col("complete") & (pl.col("turn_angles").list.len() > 0))
-    sharp = complete.with_columns(
-        (pl.col("turn_angles").list.eval(pl.element().abs()).list.max() * (180.0 / math.pi)).alias(
-            "turn_deg"
-        )
-    ).with_columns(_turn_bins(bin_width))
-    metrics = [
-        "mean_cross_track",
-        "mean_velocity_error",
-        "max_cross_track",
-        "angular_effort",
-        "time_to_goal",
-    ]
-    index = ["controller", "gain_set", "robot_model", "turn_lo"]
-    long = (
-        _by_run(_with_model(sharp.lazy()))
-        .select(*index, *metrics, pl.col("arrived").cast(pl.Float64))
-        .unpivot(index=index, variable_name="metric", value_name="value")
-        .drop_nulls("value")
-        .group_by("controller", "gain_set", "robot_model", "metric", "turn_lo", maintain_order=True)
-        .agg(
-            pl.len().cast(pl.UInt32).alias("n"),
-            pl.col("value").sum().alias("_sum"),
-            *_mean_sd("value", "mean"),
-        )
-        .collect(engine=ENGINE)
-    )
-    table = _finish(long, [("mean", "n")])
-    arrival = pl.col("metric") == "arrived"
-    table = table.with_columns(
-        pl.when(arrival)
-        .then(_wilson(pl.col("_sum"), pl.col("n"), "low"))
-        .otherwise(pl.col("mean_ci_low"))
-        .alias("ci_low"),
-        pl.when(arrival)
-        .then(_wilson(pl.col("_sum"), pl.col("n"), "high"))
-        .otherwise(pl.col("mean_ci_high"))
-        .alias("ci_high"),
-        pl.when(arrival).then(pl.lit("arrival_rate")).otherwise(pl.col("metric")).alias("metric"),
-        (pl.col("turn_lo") + bin_width).alias("turn_hi"),
-        (pl.col("turn_lo") + bin_width / 2).alias("turn_deg"),
-    ).select(
-        "controller",
-        "gain_set",
-        "robot_model",
-        "metric",
-        "turn_lo",
-        "turn_hi",
-        "turn_deg",
-        "n",
-        "mean",
-        "ci_low",
-        "ci_high",
-    )
-    sentence = (
-        f"each run is binned by its sharpest turn, in {bin_width:g}° bins; intervals are 95 % "
-        "Student-t intervals over runs (Wilson for the arrival rate)"
-    )
-    table = table.sort("controller", "gain_set", "robot_model", "metric", "turn_lo")
-    return _models_shown(table), sentence
 
 
 # --------------------------------------------------------------------------- output

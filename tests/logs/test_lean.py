@@ -13,6 +13,7 @@ import numpy as np
 import polars as pl
 import pytest
 
+from tests.trace_reference import turn_table_from_trace, waypoint_segments
 from wpsim import analysis, controllers
 from wpsim.cli import main
 from wpsim.logs import LogError, open_log, schemas
@@ -134,12 +135,12 @@ def test_projection_decodes_only_what_a_query_needs(every_controller: str) -> No
 
 
 def test_legs_equal_the_trace_and_the_turn_table_todays(every_controller: str) -> None:
-    """The logged per-leg statistics are today's waypoint_segments of the trace (counts and
-    maxima exactly, sums to 1e-12: both add sample by sample, polars in pieces), and the per-turn
+    """The logged per-leg statistics are the trace's waypoint_segments (counts and maxima
+    exactly, sums to 1e-12: both add sample by sample, polars in pieces), and the per-turn
     table built from them alone equals the trace-based one to 1e-9, p95 within half a bin."""
     log = open_log(every_controller)
     legs = analysis.leg_stretches(log.runs, log.legs())
-    trace_based, _ = analysis.waypoint_segments(log.runs, log.trace())
+    trace_based, _ = waypoint_segments(log.runs, log.trace())
     assert legs.height == trace_based.height > 0
     a = legs.sort("run", "k")
     b = trace_based.sort("run", "k")
@@ -154,7 +155,7 @@ def test_legs_equal_the_trace_and_the_turn_table_todays(every_controller: str) -
     assert per_run["samples"].to_list() == (runs["steps"] + 1).to_list()
     np.testing.assert_allclose(per_run["effort"], runs["angular_effort"], rtol=1e-9, atol=1e-9)
     new = analysis.turn_table(log.runs, log.legs())
-    old = analysis.turn_table_from_trace(log.runs, log.trace())
+    old = turn_table_from_trace(log.runs, log.trace())
     assert new.height == old.height > 0
     for name in new.columns:
         x, y = new[name], old[name]

@@ -22,7 +22,8 @@ from hypothesis.extra import numpy as hnp
 
 from tests.conftest import budget
 from tests.logs.conftest import TRACE_FLOATS, run_info, write_hand_log
-from wpsim import analysis, controllers, metrics, paths
+from tests.trace_reference import recompute_metrics
+from wpsim import controllers, metrics, paths
 from wpsim.logs import TRACE_SCHEMA, open_log
 from wpsim.metrics import METRIC_COLUMNS, RunMetrics
 from wpsim.sim import TRACE_FIELDS, simulate
@@ -159,9 +160,10 @@ def test_simulated_trace_and_metrics_round_trip(small_log: str, small_config) ->
 
 
 def test_metrics_recomputed_from_the_trace_equal_the_logged_ones(small_log: str) -> None:
-    """wpsim.metrics.from_trace and analysis.recompute_metrics on the logged trace give the
-    logged metrics: exactly for counts and maxima; sums to 1e-12 relative (the simulator adds
-    sample by sample, numpy and polars add pairwise, so the last bits may differ)."""
+    """wpsim.metrics.from_trace and the trace reference's recompute_metrics on the logged
+    trace give the logged metrics: exactly for counts and maxima; sums to 1e-12 relative (the
+    simulator adds sample by sample, numpy and polars add pairwise, so the last bits may
+    differ)."""
     log = open_log(small_log)
     trace = log.trace().collect().sort("run", "step")
     runs = log.runs.sort("run")
@@ -183,7 +185,7 @@ def test_metrics_recomputed_from_the_trace_equal_the_logged_ones(small_log: str)
             "angular_effort",
         ):
             assert got[name] == pytest.approx(row[name], rel=1e-12, abs=1e-12), name
-    again = analysis.recompute_metrics(runs, log.trace())
+    again = recompute_metrics(runs, log.trace())
     assert again["run"].to_list() == runs["run"].to_list()
     assert again["steps"].to_list() == runs["steps"].to_list()
     assert again["max_cross_track"].to_list() == runs["max_cross_track"].to_list()
