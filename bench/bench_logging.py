@@ -366,3 +366,127 @@ def test_chunk_crc(benchmark, logged_sweep: dict) -> None:
     benchmark.extra_info["crc_mb_per_s"] = len(records) / wall / 1e6
     benchmark.extra_info["zstd_mb_per_s"] = len(records) / t_zstd / 1e6
     benchmark.extra_info["crc_to_zstd_time"] = wall / t_zstd
+
+
+def _records(path: str) -> tuple[list, list, list[tuple[int, int, bytes]]]:
+    """The schemas, channels and every message (channel id, log time, data) of a log, in file
+    order (read with the official reader)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        messages = [
+            (channel.id, message.log_time, bytes(message.data))
+            for _schema, channel, message in reader.iter_messages(log_time_order=False)
+        ]
+    return list(summary.schemas.values()), list(summary.channels.values()), messages
+
+
+def test_mcap_package_writer(benchmark, logged_sweep: dict, tmp_path: Path) -> None:
+    """The same records (every message of the logged sweep) written by wpsim's McapWriter
+    (its defaults: 8 MB chunks, zstd level -7 on two threads, writes on a third) and by the
+    ``mcap`` package's ``mcap.writer.Writer`` (8 MB chunks, zstd at zstandard's default level
+    3, which it does not let one change, on the calling thread): ``package_time_ratio`` is the
+    package's wall time over wpsim's; both files are read back by the official reader."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    from wpsim.logs.mcapio import CHUNK_SIZE, McapWriter
+
+    benchmark.group = "mcap package"
+    schemas, channels, messages = _records(str(logged_sweep["path"]))
+    size = sum(len(m[2]) for m in messages)
+
+    def ours() -> str:
+        out = str(tmp_path / "ours.mcap")
+        with McapWriter(out) as w:
+            ids = {s.id: w.register_schema(s.name, s.encoding, s.data) for s in schemas}
+            chans = {
+                c.id: w.register_channel(
+                    c.topic, c.message_encoding, ids[c.schema_id], dict(c.metadata)
+                )
+                for c in channels
+            }
+            for channel, t, data in messages:
+                w.add_message(chans[channel], t, [data])
+        return out
+
+    def theirs() -> str:
+        out = str(tmp_path / "theirs.mcap")
+        with open(out, "wb") as f:
+            w = Writer(f, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+            w.start(profile="", library="bench")
+            for s in schemas:
+                w.register_schema(s.name, s.encoding, s.data)
+            for c in channels:
+                w.register_channel(c.topic, c.message_encoding, c.schema_id, dict(c.metadata))
+            sequence: dict[int, int] = {}
+            for channel, t, data in messages:
+                seq = sequence[channel] = sequence.get(channel, -1) + 1
+                w.add_message(channel, t, data, t, seq)
+            w.finish()
+        return out
+
+    rounds = 3 if not benchmark.disabled else 1
+    wall, path = _timed(benchmark, ours, rounds)
+    theirs_wall = min(_wall_of(theirs) for _ in range(rounds))
+    for f in (path, str(tmp_path / "theirs.mcap")):
+        with open(f, "rb") as fh:  # type: ignore[arg-type]
+            n = sum(1 for _ in make_reader(fh).iter_messages(log_time_order=False))
+        assert n == len(messages)
+    info = benchmark.extra_info
+    info["message_mb"] = size / 1e6
+    info["wpsim_mb_per_s"] = size / wall / 1e6
+    info["package_mb_per_s"] = size / theirs_wall / 1e6
+    info["package_time_ratio"] = theirs_wall / wall
+
+
+def test_mcap_package_reader(benchmark, logged_sweep: dict) -> None:
+    """Every message's bytes of the logged sweep read by wpsim's reader (:mod:`wpsim.logs.
+    mcapio`: summary, chunk by chunk, message offsets, on one thread) and by the ``mcap``
+    package's ``make_reader(...).iter_messages()``: ``package_time_ratio`` is the package's
+    wall time over wpsim's."""
+    from mcap.reader import make_reader
+
+    from wpsim.logs.mcapio import iter_messages, open_mcap
+
+    benchmark.group = "mcap package"
+    path = str(logged_sweep["path"])
+
+    def ours() -> int:
+        mf = open_mcap(path)
+        fd = os.open(path, os.O_RDONLY)
+        total = 0
+        try:
+            for chunk in mf.chunks:
+                data = read_chunk(fd, path, chunk)
+                for _ch, _t, start, end in iter_messages(data, path, chunk):
+                    total += len(data[start:end])
+        finally:
+            os.close(fd)
+        return total
+
+    def theirs() -> int:
+        with open(path, "rb") as f:
+            return sum(
+                len(bytes(m.data))
+                for _s, _c, m in make_reader(f).iter_messages(log_time_order=False)
+            )
+
+    rounds = 3 if not benchmark.disabled else 1
+    wall, total = _timed(benchmark, ours, rounds)
+    theirs_wall = min(_wall_of(theirs) for _ in range(rounds))
+    assert total == theirs()
+    info = benchmark.extra_info
+    info["message_mb"] = total / 1e6  # type: ignore[operator]
+    info["wpsim_mb_per_s"] = total / wall / 1e6  # type: ignore[operator]
+    info["package_mb_per_s"] = total / theirs_wall / 1e6  # type: ignore[operator]
+    info["package_time_ratio"] = theirs_wall / wall
+
+
+def _wall_of(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
