@@ -34,6 +34,7 @@ LAYERS: dict[str, int] = {
     "wpsim.kernel": 0,
     "wpsim.metrics": 0,
     "wpsim.safety": 0,
+    "wpsim.legs": 0,
     "wpsim.controllers": 0,
     "wpsim.progress": 0,
     "wpsim.textformat": 0,

@@ -141,17 +141,23 @@ def _arrival_columns() -> list[pl.Expr]:
     ]
 
 
-def _finish(df: pl.DataFrame, t_columns: Sequence[tuple[str, str]]) -> pl.DataFrame:
-    """Join the t-quantiles for the count columns used and add the t-intervals."""
-    lf = df.lazy()
-    for n in {n for _, n in t_columns}:
+def _finish(df: pl.DataFrame, columns: Sequence[str], keys: Sequence[str]) -> pl.DataFrame:
+    """The table of ``df`` (one row per group of ``keys``): each ``<name>``/``<name>_sd`` pair
+    of :func:`_mean_sd` turned into ``<name>_ci_low``/``_ci_high``, a t-interval over
+    ``n_runs`` (over ``n_arrived`` for ``time_to_goal``), with the arrival rate and its Wilson
+    interval; ``columns`` in that order, sorted by ``keys``, ``robot_model`` only if needed."""
+    t_columns = [
+        (c[: -len("_sd")], "n_arrived" if c == "time_to_goal_sd" else "n_runs")
+        for c in df.columns
+        if c.endswith("_sd")
+    ]
+    lf = df.lazy().with_columns(_arrival_columns())
+    for n in sorted({n for _, n in t_columns}):
         table = _t_table(df[n].to_list()).rename({"_n": n, "_t": "_t_" + n}).lazy()
         lf = lf.join(table.with_columns(pl.col(n).cast(df.schema[n])), on=n, how="left")
     for name, n in t_columns:
         lf = _with_t_interval(lf, name, n)
-    return lf.drop([c for c in lf.collect_schema().names() if c.startswith("_t_")]).collect(
-        engine=ENGINE
-    )
+    return _models_shown(lf.select(columns).collect(engine=ENGINE).sort(keys))
 
 
 # --------------------------------------------------------------------------- inputs
@@ -305,7 +311,7 @@ def pooled_quantile(legs: Legs, leg_group: np.ndarray, n_groups: int, q: float) 
     none. The order statistics at ranks floor(h) and floor(h) + 1, h = q (N − 1) (polars'
     "linear" interpolation), are located exactly in the merged histogram; each is its bin's
     middle value (within 2^-(hist_bits + 1) of it)."""
-    from wpsim.logs.codec import hist_value, merge_histograms
+    from wpsim.legs import hist_value, merge_histograms
 
     out = np.full(n_groups, np.nan)
     if legs.hist_bin.size == 0 or not (leg_group >= 0).any():
@@ -429,18 +435,8 @@ def summarise_turns(
         )
         .collect(engine=ENGINE)
     )
-    table = _finish(
-        groups.join(p95, on=keys, how="left").with_columns(_arrival_columns()),
-        [
-            ("mean_cross_track", "n_runs"),
-            ("mean_velocity_error", "n_runs"),
-            ("angular_effort", "n_runs"),
-            ("time_to_goal", "n_arrived"),
-            *(((c, "n_runs") for c in _SAFETY_T) if safety else ()),
-        ],
-    )
     columns = (*with_model_column(TURN_COLUMNS), *(TURN_SAFETY_COLUMNS if safety else ()))
-    return _models_shown(table.select(columns).sort(keys))
+    return _finish(groups.join(p95, on=keys, how="left"), columns, keys)
 
 
 def _turn_p95(legs: Legs, seg: pl.DataFrame, per_segment: pl.DataFrame) -> pl.DataFrame:
@@ -619,22 +615,10 @@ def scenario_table(runs: pl.DataFrame, *, safety: bool = False) -> pl.DataFrame:
                 else []
             ),
         )
-        .with_columns(_arrival_columns())
         .collect(engine=ENGINE)
     )
-    table = _finish(
-        grouped,
-        [
-            ("mean_cross_track", "n_runs"),
-            ("mean_velocity_error", "n_runs"),
-            ("mean_max_cross_track", "n_runs"),
-            ("angular_effort", "n_runs"),
-            ("time_to_goal", "n_arrived"),
-            *(((c, "n_runs") for c in _SCENARIO_SAFETY_T) if safety else ()),
-        ],
-    )
     columns = (*with_model_column(SCENARIO_COLUMNS), *(SCENARIO_SAFETY_COLUMNS if safety else ()))
-    return _models_shown(table.select(columns).sort(keys))
+    return _finish(grouped, columns, keys)
 
 
 # --------------------------------------------------------------------------- output

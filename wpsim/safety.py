@@ -121,7 +121,7 @@ def accumulate(
 
 class LegSafety:
     """The per-leg and per-turn safety sums of the runs in flight, one slot per run (the slots
-    of :class:`wpsim.logs.writer._Legs`), for polylines of at most ``m`` waypoints."""
+    of :class:`wpsim.legs.LegStatistics`), for polylines of at most ``m`` waypoints."""
 
     def __init__(self, m: int, corridor: float) -> None:
         self.m = int(m)

@@ -30,7 +30,6 @@ from __future__ import annotations
 import io
 import mmap
 import os
-import queue
 import struct
 import threading
 import zlib
@@ -195,6 +194,44 @@ def _pwrite_all(fd: int, view: memoryview, offset: int) -> None:
         offset += done
 
 
+class SerialWorker:
+    """Calls run on a thread of their own, one at a time in submission order, with at most
+    ``depth`` waiting (:meth:`submit` blocks beyond: the caller never runs far ahead of the
+    file). A call that raises is kept in :attr:`error`, and every call after it is skipped;
+    the owner raises it on its next call. Threads: a ``ThreadPoolExecutor`` of one, so what is
+    submitted is run even when the interpreter exits without :meth:`close`."""
+
+    def __init__(self, name: str, depth: int) -> None:
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix=name)
+        self._room = threading.BoundedSemaphore(depth)
+        self.error: BaseException | None = None
+
+    def submit(self, fn: Callable[..., object], *args: object) -> None:
+        self._room.acquire()
+        self._pool.submit(self._run, fn, args)
+
+    def _run(self, fn: Callable[..., object], args: tuple) -> None:
+        try:
+            if self.error is None:
+                fn(*args)
+        except BaseException as exc:  # handed to the owner's next call
+            self.error = exc
+        finally:
+            self._room.release()
+
+    def drain(self) -> None:
+        """Wait until every call submitted so far has run."""
+        self._pool.submit(int).result()
+
+    def close(self) -> None:
+        """Run what is submitted, then stop the thread."""
+        self._pool.shutdown(wait=True)
+
+    def take_error(self) -> BaseException | None:
+        error, self.error = self.error, None
+        return error
+
+
 @dataclass(slots=True)
 class _Chunk:
     parts: list[bytes | memoryview] = field(default_factory=list)
@@ -248,27 +285,12 @@ class McapWriter:
         self._bytes_written = 0
         self._data_crc = 0
         self._data_done = False
-        self._error: BaseException | None = None
-        self._jobs: queue.Queue = queue.Queue(maxsize=2 * COMPRESS_THREADS)
-        self._worker = threading.Thread(target=self._work, name="wpsim-mcap-writer", daemon=True)
-        self._worker.start()
+        self._worker = SerialWorker("wpsim-mcap-writer", 2 * COMPRESS_THREADS)
         self._finished = False
         self._closed = False
-        self._submit(("raw", MAGIC + _serialize(Header(profile="", library=library))))
+        self._submit(self._write, MAGIC + _serialize(Header(profile="", library=library)))
 
     # -- worker side
-    def _work(self) -> None:
-        while True:
-            job = self._jobs.get()
-            try:
-                if job is None:
-                    return
-                if self._error is None:
-                    self._run_job(job)
-            except BaseException as exc:  # handed to the caller's next call
-                self._error = exc
-            finally:
-                self._jobs.task_done()
 
     def _write(self, data: bytes | memoryview) -> None:
         self._file.write(data)
@@ -276,22 +298,11 @@ class McapWriter:
         if not self._data_done:  # the data section's CRC: every byte from the magic on
             self._data_crc = zlib.crc32(data, self._data_crc)
 
-    def _run_job(self, job: tuple) -> None:
-        kind = job[0]
-        if kind == "raw":
-            self._write(job[1])
-        elif kind == "metadata":
-            _, name, record = job
-            self._metadata_indexes.append(
-                MetadataIndex(offset=self._pos, length=len(record), name=name)
-            )
-            self._write(record)
-            self._file.flush()
-        elif kind == "chunk":
-            self._write_chunk(job[1], job[2])
-        elif kind == "flush":
-            self._file.flush()
-            job[1].set()
+    def _write_metadata(self, name: str, record: bytes) -> None:
+        index = MetadataIndex(offset=self._pos, length=len(record), name=name)
+        self._metadata_indexes.append(index)
+        self._write(record)
+        self._file.flush()
 
     def _compress(self, chunk: _Chunk) -> tuple[bytes, int, str]:
         """Compress a chunk's records (on a pool thread): (compressed bytes, CRC-32 of the
@@ -364,15 +375,15 @@ class McapWriter:
 
     # -- caller side
     def _check(self) -> None:
-        if self._error is not None:
-            error, self._error = self._error, None
+        error = self._worker.take_error()
+        if error is not None:
             raise OSError(f"{self.path}: writing failed: {error}") from error
         if self._finished:
             raise RuntimeError(f"{self.path}: the writer is finished")
 
-    def _submit(self, job: tuple) -> None:
+    def _submit(self, fn: Callable[..., object], *args: object) -> None:
         self._check()
-        self._jobs.put(job)
+        self._worker.submit(fn, *args)
 
     @property
     def bytes_written(self) -> int:
@@ -382,7 +393,7 @@ class McapWriter:
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
         self._schemas.append(schema)
-        self._submit(("raw", _serialize(schema)))
+        self._submit(self._write, _serialize(schema))
         return schema.id
 
     def register_channel(
@@ -401,18 +412,13 @@ class McapWriter:
         )
         self._channels.append(channel)
         self._sequence[channel.id] = 0
-        self._submit(("raw", _serialize(channel)))
+        self._submit(self._write, _serialize(channel))
         return channel.id
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """A Metadata record, written (and flushed) at once, outside chunks."""
-        self._submit(("metadata", name, _serialize(Metadata(name=name, metadata=dict(data)))))
-
-    def next_data_offset(self) -> int:
-        """Offset in the current chunk's records where the next message's data will start."""
-        if self._chunk.size >= self._chunk_size:
-            self.close_chunk()
-        return self._chunk.size + MESSAGE_HEADER_SIZE
+        record = _serialize(Metadata(name=name, metadata=dict(data)))
+        self._submit(self._write_metadata, name, record)
 
     def add_message(
         self,
@@ -467,16 +473,13 @@ class McapWriter:
         if self._chunk.count:
             chunk, self._chunk = self._chunk, _Chunk()
             self._check()
-            self._submit(("chunk", chunk, self._pool.submit(self._compress, chunk)))
+            self._submit(self._write_chunk, chunk, self._pool.submit(self._compress, chunk))
 
     def flush(self) -> None:
         """Close the current chunk and wait until everything so far is written to the OS."""
         self.close_chunk()
-        done = threading.Event()
-        self._submit(("flush", done))
-        while not done.wait(0.1):
-            if not self._worker.is_alive():  # pragma: no cover - the worker never dies alone
-                break
+        self._submit(self._file.flush)
+        self._worker.drain()
         self._check()
 
     def finish(self) -> None:
@@ -485,11 +488,11 @@ class McapWriter:
             return
         self.flush()
         self._finished = True
-        self._jobs.put(None)
-        self._worker.join()
+        self._worker.close()
         self._pool.shutdown()
-        if self._error is not None:
-            raise OSError(f"{self.path}: writing failed: {self._error}") from self._error
+        if self._worker.error is not None:
+            error = self._worker.error
+            raise OSError(f"{self.path}: writing failed: {error}") from error
         self._write(_serialize(DataEnd(data_section_crc=self._data_crc)))
         self._data_done = True
         summary_start = self._pos
@@ -541,8 +544,7 @@ class McapWriter:
         self._closed = True
         if not self._finished:
             self._finished = True
-            self._jobs.put(None)
-            self._worker.join()
+            self._worker.close()
             self._pool.shutdown()
         self._file.close()
 
@@ -713,12 +715,8 @@ def _read_summary(
             opcode = stream.read1()
             length = stream.read8()
             start = stream.count
-            if opcode == Opcode.SCHEMA:
-                s = Schema.read(stream)
-                schemas[s.id] = s
-            elif opcode == Opcode.CHANNEL:
-                c = Channel.read(stream)
-                channels[c.id] = c
+            if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+                _read_definition(opcode, stream, schemas, channels, [])
             elif opcode == Opcode.CHUNK_INDEX:
                 chunk_indexes.append(ChunkIndex.read(stream))
             elif opcode == Opcode.METADATA_INDEX:
@@ -732,6 +730,26 @@ def _read_summary(
     except Exception as exc:
         raise LogError(f"{path}: corrupted: the summary section is malformed ({exc})") from None
     return schemas, channels, chunk_indexes, metadata_indexes, counts
+
+
+def _read_definition(
+    opcode: int,
+    stream: ReadDataStream,
+    schemas: dict[int, Schema],
+    channels: dict[int, Channel],
+    metadata: list[tuple[str, dict[str, str]]],
+) -> None:
+    """Read the body of a Schema, Channel or Metadata record (``opcode``) into ``schemas``,
+    ``channels`` or ``metadata``."""
+    if opcode == Opcode.SCHEMA:
+        s = Schema.read(stream)
+        schemas[s.id] = s
+    elif opcode == Opcode.CHANNEL:
+        c = Channel.read(stream)
+        channels[c.id] = c
+    else:
+        m = Metadata.read(stream)
+        metadata.append((m.name, dict(m.metadata)))
 
 
 def _read_metadata(
@@ -847,16 +865,9 @@ def _scan(f: io.BufferedReader, path: str, size: int) -> McapFile:
             close_pending()
             body = f.read(length)
             try:
-                stream = ReadDataStream(io.BytesIO(body))
-                if opcode == Opcode.SCHEMA:
-                    s = Schema.read(stream)
-                    schemas[s.id] = s
-                elif opcode == Opcode.CHANNEL:
-                    c = Channel.read(stream)
-                    channels[c.id] = c
-                else:
-                    m = Metadata.read(stream)
-                    metadata.append((m.name, dict(m.metadata)))
+                _read_definition(
+                    opcode, ReadDataStream(io.BytesIO(body)), schemas, channels, metadata
+                )
             except Exception:
                 problem = f"the record at byte {pos} is malformed"
                 break

@@ -86,6 +86,7 @@ import polars as pl
 import zstandard
 
 from wpsim.kernel import fmath
+from wpsim.legs import HIST_BITS
 from wpsim.logs import codec, foxglove, schemas
 from wpsim.logs import protobuf as pb
 from wpsim.logs.mcapio import (
@@ -475,14 +476,14 @@ class Legs:
             ``hist_start``/``hist_size``: where its histogram is in the arrays below; further
             per-leg columns (``extra``: e.g. safety metrics) by name.
         hist_bin, hist_count: (H,) uint32: bins (``(bits of |T|) >> (52 - hist_bits)``) and
-            their counts; :func:`wpsim.logs.codec.hist_value` gives a bin's value.
+            their counts; :func:`wpsim.legs.hist_value` gives a bin's value.
         hist_bits: bins per octave, log2.
     """
 
     table: pl.DataFrame
     hist_bin: np.ndarray
     hist_count: np.ndarray
-    hist_bits: int = codec.HIST_BITS
+    hist_bits: int = HIST_BITS
     extra: dict[str, np.ndarray] = field(default_factory=dict)
 
     @classmethod
@@ -512,7 +513,7 @@ class Legs:
             pl.concat(tables, how="diagonal"),
             np.concatenate(bins),
             np.concatenate(counts),
-            bits.pop() if bits else codec.HIST_BITS,
+            bits.pop() if bits else HIST_BITS,
         )
 
 
@@ -655,7 +656,27 @@ _DERIVED_ROW = {
 
 
 @dataclass(eq=False)
-class Log:
+class OpenedLog:
+    """What a log and a sharded sweep (:class:`wpsim.logs.shards.ShardedLog`) have alike: the
+    path, whether complete (and if not, why), the ``wpsim`` metadata and the runs table."""
+
+    path: str
+    complete: bool
+    problem: str | None
+    metadata: dict[str, str]
+    runs: pl.DataFrame
+
+    @property
+    def n_runs(self) -> int:
+        return self.runs.height
+
+    @property
+    def n_complete(self) -> int:
+        return int(self.runs["complete"].sum())
+
+
+@dataclass(eq=False)
+class Log(OpenedLog):
     """A wpsim sweep log opened by :func:`open_log`.
 
     Attributes:
@@ -667,25 +688,12 @@ class Log:
         runs: the runs table (module docstring).
     """
 
-    path: str
-    complete: bool
-    problem: str | None
-    metadata: dict[str, str]
-    runs: pl.DataFrame
     _mcap: McapFile
     _trace_channel: int | None
     _legs_channel: int | None = None
     _infos: dict[int, dict[str, object]] = field(default_factory=dict, repr=False)
     _legs: Legs | None = field(default=None, repr=False)
     _tables: _RunTables | None = field(default=None, repr=False)
-
-    @property
-    def n_runs(self) -> int:
-        return self.runs.height
-
-    @property
-    def n_complete(self) -> int:
-        return int(self.runs["complete"].sum())
 
     @property
     def trace_mode(self) -> str:
@@ -1030,19 +1038,8 @@ def _hostile(path: str) -> Iterator[None]:
 
 
 def open_file(path: str | os.PathLike[str], *, recover: bool = False) -> Log:
-    """Open one wpsim sweep log file and read its runs table (:func:`wpsim.logs.open_log`
-    also opens a sharded sweep).
-
-    Args:
-        path: an MCAP file written by ``wpsim sweep`` (or its ``.partial`` file).
-        recover: accept an unfinished file (killed sweep, truncated copy) and use every complete
-            chunk in it. A file whose name ends in ``.partial`` is always read this way.
-
-    Raises:
-        LogError: not MCAP; corrupted; truncated/unfinished without ``recover``; a log of
-            another format version; a channel whose schema wpsim does not know; not a wpsim
-            log. The message names the file.
-    """
+    """:func:`wpsim.logs.open_log` for one MCAP file (or its ``.partial`` file): the same
+    arguments and errors."""
     path = os.fspath(path)
     recover = recover or path.endswith(".partial")
     with _hostile(path):

@@ -36,6 +36,7 @@ from importlib import resources
 
 import numpy as np
 
+from wpsim.legs import HIST_BITS
 from wpsim.logs import codec
 from wpsim.logs import protobuf as pb
 from wpsim.metrics import METRIC_COLUMNS
@@ -117,16 +118,7 @@ FLOAT_COLUMNS: tuple[str, ...] = (
 INT_COLUMNS: tuple[str, ...] = ("waypoint",)
 _IDEAL_PRIMARY = ("x", "y", "heading", "v_cmd", "omega_cmd", "waypoint")
 #: Derived columns of the ideal model, recomputed by the reader (:mod:`wpsim.logs.codec`).
-IDEAL_DERIVED: tuple[str, ...] = (
-    "v",
-    "omega",
-    "wheel_right",
-    "wheel_left",
-    "x_e",
-    "y_e",
-    "theta_e",
-    "cross_track",
-)
+IDEAL_DERIVED: tuple[str, ...] = tuple(c for c in FLOAT_COLUMNS if c not in _IDEAL_PRIMARY)
 
 
 #: Trace columns beyond the ideal model's, by robot model (float64 each): the reader's trace
@@ -357,7 +349,7 @@ def encode_legs(
     for name, dtype in LEG_FIELDS.items():
         arr = np.ascontiguousarray(columns[name], dtype=dtype)
         out += _framed(_LEG_NUMBERS[name], arr.nbytes) + arr.tobytes()
-    out += pb.field_varint(_LEG_NUMBERS["hist_bits"], codec.HIST_BITS)
+    out += pb.field_varint(_LEG_NUMBERS["hist_bits"], HIST_BITS)
     for name, arr in (("hist_size", hist_size), ("hist_bin", hist_bin), ("hist_count", hist_count)):
         a = np.ascontiguousarray(arr, dtype="<u4")
         out += _framed(_LEG_NUMBERS[name], a.nbytes) + a.tobytes()
@@ -419,7 +411,7 @@ def decode_legs(buf: bytes | memoryview, start: int, end: int) -> dict[str, np.n
     if out["hist_bin"].size != total or out["hist_count"].size != total:
         raise TraceBlockError("its histograms do not add up")
     if "hist_bits" not in out:
-        out["hist_bits"] = np.array(codec.HIST_BITS)
+        out["hist_bits"] = np.array(HIST_BITS)
     return out
 
 

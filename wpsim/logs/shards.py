@@ -52,7 +52,7 @@ from typing import Any
 import polars as pl
 
 from wpsim.logs.mcapio import LogError
-from wpsim.logs.reader import RUNS_SCHEMA, TRACE_SCHEMA, Legs, Log, open_file
+from wpsim.logs.reader import RUNS_SCHEMA, TRACE_SCHEMA, Legs, Log, OpenedLog, open_file
 from wpsim.logs.writer import NS, PARTIAL_SUFFIX
 
 __all__ = [
@@ -357,7 +357,7 @@ def shard_files(
 
 
 @dataclass(eq=False)
-class ShardedLog:
+class ShardedLog(OpenedLog):
     """A sharded sweep opened as one log (:func:`open_shards`); the same attributes as
     :class:`wpsim.logs.Log`.
 
@@ -371,21 +371,8 @@ class ShardedLog:
         shards: the shards, each a :class:`wpsim.logs.Log`, in shard order.
     """
 
-    path: str
-    complete: bool
-    problem: str | None
-    metadata: dict[str, str]
-    runs: pl.DataFrame
     shards: list[Log]
     _legs: Legs | None = field(default=None, repr=False)
-
-    @property
-    def n_runs(self) -> int:
-        return self.runs.height
-
-    @property
-    def n_complete(self) -> int:
-        return int(self.runs["complete"].sum())
 
     def describe(self) -> str:
         """One line: the sweep and how many complete runs it holds (and why, if recovered)."""

@@ -28,16 +28,16 @@ from __future__ import annotations
 
 import json
 import os
-import queue
-import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from wpsim._types import I64
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
+from wpsim.legs import ClosedLegs, LegStatistics
 from wpsim.logs import codec, foxglove, schemas
 from wpsim.logs import protobuf as pb
-from wpsim.logs.mcapio import CHUNK_SIZE, ZSTD_LEVEL, McapWriter
+from wpsim.logs.mcapio import CHUNK_SIZE, ZSTD_LEVEL, McapWriter, SerialWorker
 from wpsim.metrics import METRIC_COLUMNS, RunMetrics
 
 PARTIAL_SUFFIX = ".partial"
@@ -122,209 +122,6 @@ def robot_fields(
     return out
 
 
-class _Legs:
-    """The per-leg statistics of the runs in flight (the provisional producer of the legs
-    channel, from the trace rows; :mod:`wpsim.logs.codec`), one accumulator slot per run."""
-
-    def __init__(self, infos: Sequence[dict[str, object]], ideal: bool) -> None:
-        from wpsim.kernel.safety import DEFAULT_CORRIDOR
-        from wpsim.paths import PathBatch, Polyline
-        from wpsim.safety import LegSafety
-
-        self.par = robot_parameters(infos[0])
-        self.ideal = ideal
-        batch = PathBatch.from_polylines(
-            [
-                Polyline(
-                    np.column_stack([np.asarray(i["waypoints_x"]), np.asarray(i["waypoints_y"])])
-                )
-                for i in infos
-            ]
-        )
-        self.xy, self.seg_cos, self.seg_sin = batch.xy, batch.seg_cos, batch.seg_sin
-        self.count = batch.count
-        # the safety metrics per leg and turn (wpsim.safety), on the rows' true pose
-        self.safety = LegSafety(
-            batch.xy.shape[1],
-            float(infos[0].get("corridor", DEFAULT_CORRIDOR)),  # type: ignore[arg-type]
-        )
-        self.polylines = tuple(
-            np.ascontiguousarray(a, dtype=t)
-            for a, t in (
-                (batch.xy, np.float64),
-                (batch.seg_cos, np.float64),
-                (batch.seg_sin, np.float64),
-                (batch.count, np.int64),
-            )
-        )
-        n_runs = len(infos)
-        self.slot_of = np.full(n_runs, -1, np.int64)
-        self.free: list[int] = []
-        self._alloc(256)
-
-    def _alloc(self, n: int) -> None:
-        old = getattr(self, "acc", None)
-        acc = np.zeros((n, codec.N_ACC))
-        iacc = np.zeros((n, codec.N_IACC), np.int64)
-        iacc[:, codec.I_HLO] = codec.N_HIST
-        iacc[:, codec.I_HHI] = -1
-        hist = np.zeros((n, codec.N_HIST), np.int32)
-        if old is not None:
-            m = old.shape[0]
-            acc[:m], iacc[:m], hist[:m] = self.acc, self.iacc, self.hist
-            self.free += list(range(n - 1, m - 1, -1))
-        else:
-            self.free = list(range(n - 1, -1, -1))
-        self.acc, self.iacc, self.hist = acc, iacc, hist
-
-    def slots(self, lanes: np.ndarray) -> np.ndarray:
-        """The slot of each of ``lanes`` (runs of the batch), allocated on first sight."""
-        out = self.slot_of[lanes]
-        for j in np.flatnonzero(out < 0):
-            if not self.free:
-                self._alloc(2 * self.acc.shape[0])
-            s = self.free.pop()
-            self.slot_of[lanes[j]] = s
-            out[j] = s
-        return out
-
-    def add(
-        self,
-        order: np.ndarray,
-        seg_lane: np.ndarray,
-        seg_start: np.ndarray,
-        seg_run: np.ndarray,
-        step: np.ndarray,
-        fields: dict[str, np.ndarray],
-    ) -> tuple:
-        """Add one hand-over's rows (grouped by :func:`wpsim.logs.codec.group_by_key`)."""
-        k = np.ascontiguousarray(fields["waypoint"], dtype=np.int64)
-        slots = self.slots(seg_lane)
-        empty = np.empty(0)
-        given = (
-            (empty, empty, empty)
-            if self.ideal
-            else (fields["cross_track"], fields["v"], fields["omega"])
-        )
-        out = codec.accumulate_legs(
-            order,
-            seg_start,
-            slots,
-            seg_run,
-            seg_lane,
-            step,
-            k,
-            fields["x"],
-            fields["y"],
-            fields["v_cmd"],
-            fields["omega_cmd"],
-            *given,
-            self.xy,
-            self.seg_cos,
-            self.seg_sin,
-            self.count,
-            self.par,
-            self.acc,
-            self.iacc,
-            self.hist,
-            *self._empty(),
-        )
-        if out[2] < 0:
-            raise ValueError("trace rows with an active waypoint index past their polyline")
-        self.safety.ensure(self.acc.shape[0])
-        self.safety.add(
-            order, seg_start, slots, seg_lane, step, k, fields["x"], fields["y"], self.polylines
-        )
-        return out
-
-    def close(self, lanes: np.ndarray, run_ids: np.ndarray) -> tuple[tuple, dict[int, np.ndarray]]:
-        """Close the open legs of ``lanes`` (completed runs) and free their slots; returns the
-        closed legs and each run's safety columns by leg ((6, M), :meth:`LegSafety.take`)."""
-        have = self.slot_of[lanes] >= 0
-        slots = self.slot_of[lanes[have]]
-        out = codec.close_slots(
-            slots, run_ids[have], self.acc, self.iacc, self.hist, *self._empty()
-        )
-        self.safety.ensure(self.acc.shape[0])
-        safety = dict(zip(run_ids[have].tolist(), self.safety.take(slots), strict=True))
-        self.free += slots.tolist()
-        self.slot_of[lanes[have]] = -1
-        return out, safety
-
-    @staticmethod
-    def _empty() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return (
-            np.empty((codec.N_LEG_F, 64)),
-            np.empty((codec.N_LEG_I, 64), np.int64),
-            np.empty((2, 4096), np.int64),
-        )
-
-
-class _ClosedLegs:
-    """Legs that have ended, held until their run completes: a run's legs are written with its
-    metrics, in one small chunk (so the per-turn tables read those chunks only, never the
-    trace's), and before them (a run complete in the file has all its legs). Held by run id."""
-
-    def __init__(self) -> None:
-        self._by_run: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-
-    def add(self, result: tuple) -> None:
-        legs_f, legs_i, n, pairs, _n_pairs = result
-        if not n:
-            return
-        sizes = legs_i[codec.L_HIST, :n]
-        ends = np.cumsum(sizes)
-        for j, run in enumerate(legs_i[codec.L_RUN, :n].tolist()):
-            self._by_run.setdefault(run, []).append(
-                (
-                    legs_f[:, j].copy(),
-                    legs_i[:, j].copy(),
-                    pairs[:, ends[j] - sizes[j] : ends[j]].copy(),
-                )
-            )
-
-    def take(
-        self, run_ids: np.ndarray, safety: dict[int, np.ndarray] | None = None
-    ) -> bytes | None:
-        """The LegSummaries message of the legs of ``run_ids`` (removed from the store), with
-        the safety columns (:data:`wpsim.safety.LEG_COLUMNS`) of each run's legs in ``safety``."""
-        from wpsim.safety import LEG_COLUMNS
-
-        parts = [leg for r in run_ids.tolist() for leg in self._by_run.pop(r, ())]
-        if not parts:
-            return None
-        legs_f = np.stack([p[0] for p in parts], axis=1)
-        legs_i = np.stack([p[1] for p in parts], axis=1)
-        pairs = np.concatenate([p[2] for p in parts], axis=1)
-        cols = {
-            "run": legs_i[codec.L_RUN],
-            "leg": legs_i[codec.L_LEG],
-            "samples": legs_i[codec.L_SAMPLES],
-            "first_step": legs_i[codec.L_FIRST],
-            "last_step": legs_i[codec.L_LAST],
-            "sum_abs_cross_track": legs_f[codec.L_SUM_T],
-            "sum_sq_cross_track": legs_f[codec.L_SUM_SQ],
-            "max_abs_cross_track": legs_f[codec.L_MAX_T],
-            "sum_abs_velocity_error": legs_f[codec.L_SUM_DV],
-            "angular_effort": legs_f[codec.L_EFFORT],
-            "saturated": legs_i[codec.L_SAT],
-        }
-        extra = None
-        if safety:
-            runs, legs = legs_i[codec.L_RUN], legs_i[codec.L_LEG]
-            nan = np.full(len(LEG_COLUMNS), np.nan)
-
-            def column(r: int, g: int) -> np.ndarray:
-                got = safety.get(r)
-                return got[:, g] if got is not None and 0 <= g < got.shape[1] else nan
-
-            table = np.stack(
-                [column(int(r), int(g)) for r, g in zip(runs, legs, strict=True)], axis=1
-            )
-            extra = {name: table[c] for c, name in enumerate(LEG_COLUMNS)}
-        return schemas.encode_legs(cols, legs_i[codec.L_HIST], pairs[0], pairs[1], extra)
-
-
 #: The trace fields a sink keeps of each hand-over (the rest it does not need).
 _KEPT = ("x", "y", "heading", "v_cmd", "omega_cmd", "waypoint")
 
@@ -364,8 +161,16 @@ class BatchSink:
         self._pose_channel = pose_channel
         self._poses = foxglove.PoseEncoder(n) if pose_every else None
         self._pending: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._legs = _Legs(infos, self._model == schemas.IDEAL)
-        self._closed = _ClosedLegs()
+        self._legs = LegStatistics(
+            [
+                np.column_stack([np.asarray(i["waypoints_x"]), np.asarray(i["waypoints_y"])])
+                for i in infos
+            ],
+            robot_parameters(infos[0]),
+            ideal=self._model == schemas.IDEAL,
+            corridor=float(infos[0].get("corridor", DEFAULT_CORRIDOR)),  # type: ignore[arg-type]
+        )
+        self._closed = ClosedLegs()
         self.rows = 0
         self.lanes = n
         self.running = n
@@ -543,9 +348,10 @@ class BatchSink:
     def _complete(self, index: I64, metrics: RunMetrics) -> None:
         closed, safety = self._legs.close(index, self._run_ids[index])
         self._closed.add(closed)
-        data = self._closed.take(self._run_ids[index], safety)
+        legs = self._closed.take(self._run_ids[index], safety)
         self._log._writer.close_chunk()  # legs, then metrics: small chunks of their own
-        if data is not None:
+        if legs is not None:
+            data = schemas.encode_legs(*legs)
             self._log._emit(self._log._legs_channel, self._time(self._tick), [data])
             self._log._writer.close_chunk()
         self._log._write_metrics(self, index, metrics)
@@ -625,10 +431,7 @@ class SweepLog:
         self._runs_logged = 0
         self._started = False  # a batch has taken the time line's start
         self._finished = False
-        self._jobs: queue.Queue = queue.Queue(maxsize=4)
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._work, name="wpsim-log", daemon=True)
-        self._thread.start()
+        self._worker = SerialWorker("wpsim-log", 4)
         self._last = 0  # the latest log time written, ns
         self._windows: dict[int, tuple[int, int, int]] = {}
         self._columns: set[str] = set()  # trace columns beyond the ideal model's
@@ -675,33 +478,19 @@ class SweepLog:
         return self._writer.bytes_written
 
     # -- the log thread
-    def _work(self) -> None:
-        while True:
-            job = self._jobs.get()
-            try:
-                if job is None:
-                    return
-                if self._error is None:
-                    fn, args = job
-                    fn(*args)
-            except BaseException as exc:  # handed to the caller's next call
-                self._error = exc
-            finally:
-                self._jobs.task_done()
-
     def _raise(self) -> None:
-        if self._error is not None:
-            error, self._error = self._error, None
+        error = self._worker.take_error()
+        if error is not None:
             raise RuntimeError(f"{self.partial}: writing the log failed: {error}") from error
 
-    def _submit(self, fn: object, *args: object) -> None:
+    def _submit(self, fn: Callable[..., object], *args: object) -> None:
         """Run ``fn(*args)`` on the log thread, after everything submitted before."""
         self._raise()
-        self._jobs.put((fn, args))
+        self._worker.submit(fn, *args)
 
     def _drain(self) -> None:
         """Wait until the log thread has done every job submitted."""
-        self._jobs.join()
+        self._worker.drain()
         self._raise()
 
     def _emit(self, channel: int, t: int, parts: list[bytes | memoryview | np.ndarray]) -> None:
@@ -756,8 +545,6 @@ class SweepLog:
         self._started = True
         sink._origin = origin
         w = self._writer
-        from wpsim.kernel.safety import DEFAULT_CORRIDOR
-
         for info in runs:
             # a RunInfo from before the safety metrics: their default corridor (as its legs use)
             info = {"corridor": DEFAULT_CORRIDOR, **info}
@@ -832,7 +619,7 @@ class SweepLog:
         """Complete the file (with the ``wpsim.runs`` metadata record: each run's window) and
         rename it to its final path; returns the path."""
         self._drain()
-        self._stop()
+        self._worker.close()
         if self._columns:
             self._writer.add_metadata(
                 COLUMNS_NAME, {"trace_columns": ",".join(sorted(self._columns))}
@@ -853,16 +640,10 @@ class SweepLog:
     def abort(self) -> None:
         """Stop writing, leaving ``<path>.partial`` with everything written so far."""
         try:
-            self._jobs.join()  # what is queued is written (a few hand-overs at most)
-            self._stop()
+            self._worker.close()  # what is queued is written (a few hand-overs at most)
             self._writer.close_chunk()
         finally:
             self._writer.close()
-
-    def _stop(self) -> None:
-        if self._thread.is_alive():
-            self._jobs.put(None)
-            self._thread.join()
 
     def __enter__(self) -> SweepLog:
         return self
