@@ -123,18 +123,7 @@ class PoseEncoder:
 
     def encode(self, t_ns: int, x_mm: np.ndarray, y_mm: np.ndarray, heading: np.ndarray) -> bytes:
         """One message: poses at (x, y) mm, heading rad (about +z), converted to metres."""
-        n = x_mm.shape[0]
-        if n > self._rec.shape[0]:
-            self._rec = _pose_template(n)
-        rec = self._rec[:n]
-        rec["x"] = x_mm * MM
-        rec["y"] = y_mm * MM
-        half = 0.5 * heading
-        with np.errstate(invalid="ignore"):  # a non-finite heading gives a NaN quaternion
-            rec["qz"] = fmath.sin(half)
-            rec["qw"] = fmath.cos(half)
-        head = _timestamp(1, t_ns) + pb.field_string(2, FRAME)
-        return head + rec.tobytes()
+        return self.encode_many([t_ns], np.array([0, x_mm.shape[0]]), x_mm, y_mm, heading)[0]
 
     def encode_many(
         self,
@@ -153,7 +142,7 @@ class PoseEncoder:
         rec["x"] = x_mm * MM
         rec["y"] = y_mm * MM
         half = 0.5 * heading
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore"):  # a non-finite heading gives a NaN quaternion
             rec["qz"] = fmath.sin(half)
             rec["qw"] = fmath.cos(half)
         data = rec.tobytes()

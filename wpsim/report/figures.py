@@ -132,6 +132,25 @@ _CORNERS = {
 }
 
 
+def _annotate(
+    ax: Axes,
+    xlabel: str | None,
+    ylabel: str,
+    title: str | None,
+    legend: bool = True,
+    **kw: object,
+) -> Axes:
+    """Axis labels (x only if given), the title if any and (with ``legend``) the legend."""
+    if xlabel is not None:
+        ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    if legend:
+        _legend(ax, framealpha=0.85, **kw)
+    return ax
+
+
 def _legend(ax: Axes, **kw: object) -> None:
     """A legend where it covers the fewest data points of ``ax``: a corner, else a side.
 
@@ -208,13 +227,7 @@ def trajectories(
         if x.size:
             ax.plot(x[-1], y[-1], marker="x", color=color(label, i), ms=5, zorder=3)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    if title:
-        ax.set_title(title)
-    if legend:
-        _legend(ax, framealpha=0.85)
-    return ax
+    return _annotate(ax, "x (mm)", "y (mm)", title, legend)
 
 
 def time_series(
@@ -257,13 +270,7 @@ def time_series(
             ax.plot(t, y, color=c, lw=0.9, label=label)
     if reference is not None:
         ax.axhline(reference, color="0.3", lw=0.7, ls=":", zorder=0)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title)
-    if legend and traces:
-        _legend(ax, framealpha=0.85)
-    return ax
+    return _annotate(ax, "t (s)", ylabel, title, legend and bool(traces))
 
 
 def pareto_fronts(
@@ -346,13 +353,7 @@ def pareto_fronts(
             y_lo = 0.0 if origin else float(y.min())
             ax.set_xlim(*_padded(x_lo, float(x.max())))
             ax.set_ylim(*_padded(y_lo, float(y.max())))
-    ax.set_xlabel(labels[0])
-    ax.set_ylabel(labels[1])
-    if title:
-        ax.set_title(title)
-    if fronts:
-        _legend(ax, framealpha=0.85)
-    return ax
+    return _annotate(ax, labels[0], labels[1], title, bool(fronts))
 
 
 def _padded(lo: float, hi: float, pad: float = 0.08) -> tuple[float, float]:
@@ -389,12 +390,7 @@ def error_vs_turn_angle(
         c = color(name, i)
         ax.fill_between(xv, lv, hv, color=c, alpha=0.25, lw=0)
         ax.plot(xv, yv, "o-", color=c, ms=3, lw=1.1, label=name)
-    ax.set_xlabel("turn angle (degrees)")
-    ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title)
-    _legend(ax, framealpha=0.85)
-    return ax
+    return _annotate(ax, "turn angle (degrees)", ylabel, title)
 
 
 def gain_sets_vs_turn_angle(
@@ -438,13 +434,7 @@ def gain_sets_vs_turn_angle(
                 lw=1.1,
                 label=f"{name} ({gain_set})",
             )
-    ax.set_xlabel("turn angle (degrees)")
-    ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title)
-    if legend:
-        _legend(ax, framealpha=0.85, ncols=2)
-    return ax
+    return _annotate(ax, "turn angle (degrees)", ylabel, title, legend, ncols=2)
 
 
 def max_cross_track_distribution(
@@ -478,12 +468,7 @@ def max_cross_track_distribution(
         ax.stairs(counts, edges, color=c, lw=1.2, label=f"{name} (median {med:.1f} mm)")
 
         ax.axvline(med, color=c, lw=1.0, ls="--")
-    ax.set_xlabel("max |T| over a run (mm)")
-    ax.set_ylabel("runs")
-    if title:
-        ax.set_title(title)
-    _legend(ax, framealpha=0.85)
-    return ax
+    return _annotate(ax, "max |T| over a run (mm)", "runs", title)
 
 
 def corner_zoom(
@@ -568,8 +553,4 @@ def gain_comparison(
             error_kw={"lw": 0.8},
         )
     ax.set_xticks(pos, groups)
-    ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title)
-    _legend(ax, framealpha=0.85)
-    return ax
+    return _annotate(ax, None, ylabel, title)

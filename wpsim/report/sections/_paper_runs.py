@@ -14,6 +14,7 @@ import polars as pl
 from wpsim.report.context import Context
 from wpsim.report.inputs import CONTROLLER_ORDER, PAPER_SCENARIOS
 from wpsim.report.jobs import recorded_command
+from wpsim.report.model import FigureRef, Section
 from wpsim.report.text import gains_text, settings_text
 
 __all__ = ["PaperCells", "paper_cells", "paper_missing"]
@@ -56,6 +57,12 @@ class PaperCells:
     def trace(self, cell: Cell) -> pl.DataFrame:
         row = self.cells[cell]
         return self.traces[(row["log"], row["run"])]
+
+    def section(self, key: str, title: str, figure: FigureRef | None = None) -> Section:
+        """The report item ``key`` showing ``figure`` (nothing when None), with the runs'
+        command and what is missing."""
+        figures = () if figure is None else (figure,)
+        return Section(key, title, figures=figures, command=self.command, missing=self.missing)
 
     @staticmethod
     def waypoints(row: dict[str, Any]) -> np.ndarray:

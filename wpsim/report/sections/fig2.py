@@ -18,7 +18,7 @@ def build(ctx: Context) -> Section:
     runs = paper_cells(ctx, TURN_SCENARIOS, ("standard",))
     shown = [s for s in TURN_SCENARIOS if (s, "standard") in runs.cells]
     if not shown:
-        return Section("fig2", TITLE, missing=runs.missing, command=runs.command)
+        return runs.section("fig2", TITLE)
     fig, axes = figs.new_figure(len(shown), 1, width=3.4 * len(shown), height=3.4)
     for ax, s in zip(axes[0], shown, strict=True):
         row = runs.cells[(s, "standard")]
@@ -35,10 +35,8 @@ def build(ctx: Context) -> Section:
         "path of the robot under the standard controller (eq. 6); × marks where the run ended. "
         + runs.caption
     )
-    return Section(
+    return runs.section(
         "fig2",
         TITLE,
-        figures=(FigureRef("fig2-standard-turns", "Standard controller on three turns", caption),),
-        command=runs.command,
-        missing=runs.missing,
+        FigureRef("fig2-standard-turns", "Standard controller on three turns", caption),
     )

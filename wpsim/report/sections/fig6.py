@@ -18,7 +18,7 @@ def build(ctx: Context) -> Section:
     runs = paper_cells(ctx, TURN_SCENARIOS, CONTROLLER_ORDER)
     shown = [s for s in TURN_SCENARIOS if any((s, c) in runs.cells for c in CONTROLLER_ORDER)]
     if not shown:
-        return Section("fig6", TITLE, missing=runs.missing, command=runs.command)
+        return runs.section("fig6", TITLE)
     fig, axes = figs.new_figure(len(shown), 1, width=3.4 * len(shown), height=3.4)
     for ax, s in zip(axes[0], shown, strict=True):
         here = [c for c in CONTROLLER_ORDER if (s, c) in runs.cells]
@@ -35,10 +35,6 @@ def build(ctx: Context) -> Section:
         "Reference path and the robot's path under the standard (eq. 6) and new (eq. 8) "
         "controllers. " + runs.caption
     )
-    return Section(
-        "fig6",
-        TITLE,
-        figures=(FigureRef("fig6-both-turns", "Both controllers on three turns", caption),),
-        command=runs.command,
-        missing=runs.missing,
+    return runs.section(
+        "fig6", TITLE, FigureRef("fig6-both-turns", "Both controllers on three turns", caption)
     )

@@ -20,7 +20,7 @@ def build(ctx: Context) -> Section:
     runs = paper_cells(ctx, ("complex",), CONTROLLER_ORDER)
     here = [c for c in CONTROLLER_ORDER if ("complex", c) in runs.cells]
     if not here:
-        return Section("fig7", TITLE, missing=runs.missing, command=runs.command)
+        return runs.section("fig7", TITLE)
     tr = {c: runs.trace(("complex", c)) for c in here}
     first = runs.cells[("complex", here[0])]
     dt = float(first["dt"])
@@ -64,10 +64,8 @@ def build(ctx: Context) -> Section:
         f"step to the next) without drawing every sample. Geometry: {geometry_text(first)}. "
         + runs.caption
     )
-    return Section(
+    return runs.section(
         "fig7",
         TITLE,
-        figures=(FigureRef("fig7-complex", "Complex trajectory: paths, error, commands", caption),),
-        command=runs.command,
-        missing=runs.missing,
+        FigureRef("fig7-complex", "Complex trajectory: paths, error, commands", caption),
     )

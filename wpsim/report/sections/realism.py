@@ -223,6 +223,17 @@ def _ratio_text(r: float) -> str:
 # --------------------------------------------------------------------------- Table III
 
 
+#: Table columns of eq. 12 and eq. 13 under both models and their ratios.
+_BOTH_MODELS = (
+    "eq. 12 ideal (mm)",
+    "eq. 12 realistic (mm)",
+    "ratio",
+    "eq. 13 ideal (mm/s)",
+    "eq. 13 realistic (mm/s)",
+    "ratio",
+)
+
+
 def _table3(paper: pl.DataFrame) -> tuple[Table, list[str]]:
     per = {m: table3(paper.filter(pl.col("robot_model") == m)) for m in MODELS}
     rows = []
@@ -241,18 +252,7 @@ def _table3(paper: pl.DataFrame) -> tuple[Table, list[str]]:
             for m in MODELS
         ]
         rows.append((*row, *arrived))
-    header = (
-        "trajectory",
-        "controller",
-        "eq. 12 ideal (mm)",
-        "eq. 12 realistic (mm)",
-        "ratio",
-        "eq. 13 ideal (mm/s)",
-        "eq. 13 realistic (mm/s)",
-        "ratio",
-        "arrived ideal",
-        "arrived realistic",
-    )
+    header = ("trajectory", "controller", *_BOTH_MODELS, "arrived ideal", "arrived realistic")
     n = {m: paper.filter(pl.col("robot_model") == m).height for m in MODELS}
     table = Table(
         header,
@@ -442,17 +442,7 @@ def _per_turn(ctx: Context, rand: pl.DataFrame) -> tuple[Table, str] | None:
             )
         )
     table = Table(
-        (
-            "turn (°)",
-            "controller",
-            "gains",
-            "eq. 12 ideal (mm)",
-            "eq. 12 realistic (mm)",
-            "ratio",
-            "eq. 13 ideal (mm/s)",
-            "eq. 13 realistic (mm/s)",
-            "ratio",
-        ),
+        ("turn (°)", "controller", "gains", *_BOTH_MODELS),
         tuple(rows),
         align="lllrrrrrr",
         caption=(

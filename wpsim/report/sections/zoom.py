@@ -23,7 +23,7 @@ def build(ctx: Context) -> Section:
     runs = paper_cells(ctx, ("complex",), CONTROLLER_ORDER)
     here = [c for c in CONTROLLER_ORDER if ("complex", c) in runs.cells]
     if not here:
-        return Section("zoom", TITLE, command=runs.command, missing=runs.missing)
+        return runs.section("zoom", TITLE)
     first = runs.cells[("complex", here[0])]
     turns = np.asarray(first["turn_angles"], dtype=np.float64)
     corner = int(np.argmax(np.abs(turns))) + 1  # the waypoint of the sharpest turn
