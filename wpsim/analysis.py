@@ -131,6 +131,14 @@ def _mean_sd(column: str, name: str) -> list[pl.Expr]:
     return [pl.col(column).mean().alias(name), pl.col(column).std().alias(f"{name}_sd")]
 
 
+def _with_ci(*names: str) -> tuple[str, ...]:
+    """Each of ``names`` followed by its ``_ci_low`` and ``_ci_high``."""
+    return tuple(f"{c}{s}" for c in names for s in ("", "_ci_low", "_ci_high"))
+
+
+_ARRIVAL = ("n_arrived", "arrival_rate", "arrival_ci_low", "arrival_ci_high")
+
+
 def _arrival_columns() -> list[pl.Expr]:
     """``arrival_rate`` = n_arrived / n_runs with its Wilson interval."""
     k, n = pl.col("n_arrived"), pl.col("n_runs")
@@ -480,7 +488,7 @@ TURN_SAFETY_COLUMNS: tuple[str, ...] = (
     "max_corner_cut",
     "max_overshoot",
     "max_path_deviation",
-    *(f"{c}{s}" for c in _SAFETY_T for s in ("", "_ci_low", "_ci_high")),
+    *_with_ci(*_SAFETY_T),
 )
 
 
@@ -512,59 +520,20 @@ def _safety_per_group() -> list[pl.Expr]:
 
 #: Column order of :func:`turn_table` (``robot_model`` follows ``gain_set`` when shown).
 TURN_COLUMNS: tuple[str, ...] = (
-    "controller",
-    "gain_set",
-    "turn_lo",
-    "turn_hi",
-    "n_runs",
-    "n_segments",
-    "n_samples",
-    "mean_cross_track",
-    "mean_cross_track_ci_low",
-    "mean_cross_track_ci_high",
-    "mean_velocity_error",
-    "mean_velocity_error_ci_low",
-    "mean_velocity_error_ci_high",
-    "angular_effort",
-    "angular_effort_ci_low",
-    "angular_effort_ci_high",
-    "max_abs_cross_track",
-    "p95_abs_cross_track",
-    "n_arrived",
-    "arrival_rate",
-    "arrival_ci_low",
-    "arrival_ci_high",
-    "time_to_goal",
-    "time_to_goal_ci_low",
-    "time_to_goal_ci_high",
+    *("controller", "gain_set", "turn_lo", "turn_hi", "n_runs", "n_segments", "n_samples"),
+    *_with_ci("mean_cross_track", "mean_velocity_error", "angular_effort"),
+    *("max_abs_cross_track", "p95_abs_cross_track", *_ARRIVAL),
+    *_with_ci("time_to_goal"),
 )
 
 #: Column order of :func:`scenario_table` (``robot_model`` follows ``gain_set`` when shown).
 SCENARIO_COLUMNS: tuple[str, ...] = (
-    "controller",
-    "gain_set",
-    "scenario",
-    "n_runs",
-    "mean_cross_track",
-    "mean_cross_track_ci_low",
-    "mean_cross_track_ci_high",
-    "mean_velocity_error",
-    "mean_velocity_error_ci_low",
-    "mean_velocity_error_ci_high",
-    "mean_max_cross_track",
-    "mean_max_cross_track_ci_low",
-    "mean_max_cross_track_ci_high",
+    *("controller", "gain_set", "scenario", "n_runs"),
+    *_with_ci("mean_cross_track", "mean_velocity_error", "mean_max_cross_track"),
     "max_cross_track",
-    "angular_effort",
-    "angular_effort_ci_low",
-    "angular_effort_ci_high",
-    "n_arrived",
-    "arrival_rate",
-    "arrival_ci_low",
-    "arrival_ci_high",
-    "time_to_goal",
-    "time_to_goal_ci_low",
-    "time_to_goal_ci_high",
+    *_with_ci("angular_effort"),
+    *_ARRIVAL,
+    *_with_ci("time_to_goal"),
 )
 
 
@@ -572,7 +541,7 @@ SCENARIO_COLUMNS: tuple[str, ...] = (
 #: :data:`SCENARIO_COLUMNS`): means over runs with t-intervals, and the largest values.
 _SCENARIO_SAFETY_T = ("mean_path_deviation", "time_outside_corridor", "distance_outside_corridor")
 SCENARIO_SAFETY_COLUMNS: tuple[str, ...] = (
-    *(f"{c}{s}" for c in _SCENARIO_SAFETY_T for s in ("", "_ci_low", "_ci_high")),
+    *_with_ci(*_SCENARIO_SAFETY_T),
     "max_path_deviation",
     "max_corner_cut",
     "max_overshoot",

@@ -226,6 +226,22 @@ def _scores(fronts: Sequence[F64]) -> tuple[F64, F64, F64, F64, float]:
     return hv, dist, lo, span, hypervolume_2d(ref, HV_REFERENCE)
 
 
+def metric_cells(row: dict[str, Any]) -> list[str]:
+    """A row of :meth:`AlgorithmComparison.table` as table cells: HV mean ± sd, HV min–max, IGD,
+    HV as tuned, front size, infeasible share, seconds per tuning, rank."""
+    r = row
+    return [
+        f"{r['hv_mean']:.4f} ± {r['hv_sd']:.4f}",
+        f"{r['hv_min']:.4f}–{r['hv_max']:.4f}",
+        f"{r['igd_mean']:.4g}",
+        f"{r['hv_tuned_mean']:.4f}",
+        f"{r['front_size']:.0f}",
+        f"{100 * r['infeasible']:.1f} %",
+        f"{r['seconds']:.2f}",
+        str(r["rank"]),
+    ]
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class AlgorithmComparison:
     """What :func:`compare_algorithms` returns (and :func:`read_comparison` reads back).
@@ -346,14 +362,7 @@ class AlgorithmComparison:
             body = [
                 [
                     f"{r['algorithm']} {r['particles']}" + (" (default)" if r["default"] else ""),
-                    f"{r['hv_mean']:.4f} ± {r['hv_sd']:.4f}",
-                    f"{r['hv_min']:.4f}–{r['hv_max']:.4f}",
-                    f"{r['igd_mean']:.4g}",
-                    f"{r['hv_tuned_mean']:.4f}",
-                    f"{r['front_size']:.0f}",
-                    f"{100 * r['infeasible']:.1f} %",
-                    f"{r['seconds']:.2f}",
-                    str(r["rank"]),
+                    *metric_cells(r),
                 ]
                 for r in mine
             ]

@@ -11,7 +11,7 @@ from typing import Any
 from wpsim.report.context import Context
 from wpsim.report.model import Section, Table
 from wpsim.report.sections._steps import COMPARE_OPTIMISERS, step_command
-from wpsim.tune.compare import HV_REFERENCE, AlgorithmComparison
+from wpsim.tune.compare import HV_REFERENCE, AlgorithmComparison, metric_cells
 from wpsim.tune.config import DEFAULT_PARTICLES
 from wpsim.tune.mopso import ALGORITHM_LABELS, DEFAULT_ALGORITHM
 
@@ -97,21 +97,7 @@ def _name(r: dict[str, Any], *, mark: bool = True) -> str:
 
 
 def _table(cmp: AlgorithmComparison, controller: str, rows: list[dict[str, Any]]) -> Table:
-    body = tuple(
-        (
-            _name(r),
-            r["label"],
-            f"{r['hv_mean']:.4f} ± {r['hv_sd']:.4f}",
-            f"{r['hv_min']:.4f}–{r['hv_max']:.4f}",
-            f"{r['igd_mean']:.4g}",
-            f"{r['hv_tuned_mean']:.4f}",
-            f"{r['front_size']:.0f}",
-            f"{100 * r['infeasible']:.1f} %",
-            f"{r['seconds']:.2f}",
-            str(r["rank"]),
-        )
-        for r in rows
-    )
+    body = tuple((_name(r), r["label"], *metric_cells(r)) for r in rows)
     header = (
         "optimiser (particles × iterations)",
         "algorithm",
