@@ -69,7 +69,7 @@ def test_the_main_job_file_is_valid_and_every_step_parses() -> None:
     assert report is not None
     assert report.name == "report"
     made = set().union(*(_outputs(job.step(n)) for n in _needed(job, report)))
-    assert set(job.report_inputs) <= made, set(job.report_inputs) - made
+    assert set(report.inputs) <= made, set(report.inputs) - made
     for step in job.steps:
         tuned = step.option("--tuned")
         if tuned:

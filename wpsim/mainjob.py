@@ -29,8 +29,8 @@ What other code may rely on (the report's captions quote the main job through it
   (``args[0]`` the subcommand), ``step.command`` the shell-quoted command line
   (``wpsim sweep data/sweeps/paper.toml ...``, inputs included), ``step.option("--out")`` the
   value of one of its flags;
-- ``job.report`` is the step that runs ``wpsim report`` (None if there is none) and
-  ``job.report_inputs`` the logs it reads;
+- ``job.report`` is the step that runs ``wpsim report`` (None if there is none; its
+  ``inputs`` the logs it reads);
 - ``job.steps`` lists every step in file order.
 
 Experiments layer: it imports nothing from the report or the command line (the known
@@ -267,11 +267,6 @@ class MainJob:
     def report(self) -> Step | None:
         """The step that runs ``wpsim report``, if any."""
         return next((s for s in self.steps if s.subcommand == "report"), None)
-
-    @property
-    def report_inputs(self) -> tuple[str, ...]:
-        """The logs the report step reads (its ``inputs``), in its order."""
-        return () if self.report is None else self.report.inputs
 
     def log_file(self, step: Step) -> str:
         """Where ``step``'s output goes."""

@@ -205,7 +205,7 @@ def encode_trace_block(
         pb.field_varint(1, batch) + pb.field_double(2, dt) + pb.field_varint(3, stride)
     )
     for number, arr in ((4, seg_run.astype("<u4")), (5, seg_first.astype("<u4")), (6, rows)):
-        head += _framed(number, arr.nbytes) + arr.tobytes()
+        head += pb.field_packed(number, arr)
     pieces: list[tuple[bytes, int, str, np.ndarray]] = []
     total = len(head)
     for name, col in columns.items():
@@ -348,14 +348,14 @@ def encode_legs(
     out = bytearray()
     for name, dtype in LEG_FIELDS.items():
         arr = np.ascontiguousarray(columns[name], dtype=dtype)
-        out += _framed(_LEG_NUMBERS[name], arr.nbytes) + arr.tobytes()
+        out += pb.field_packed(_LEG_NUMBERS[name], arr)
     out += pb.field_varint(_LEG_NUMBERS["hist_bits"], HIST_BITS)
     for name, arr in (("hist_size", hist_size), ("hist_bin", hist_bin), ("hist_count", hist_count)):
         a = np.ascontiguousarray(arr, dtype="<u4")
-        out += _framed(_LEG_NUMBERS[name], a.nbytes) + a.tobytes()
+        out += pb.field_packed(_LEG_NUMBERS[name], a)
     for name, values in (extra or {}).items():
         v = np.ascontiguousarray(values, dtype="<f8")
-        sub = pb.field_string(1, name) + _framed(2, v.nbytes) + v.tobytes()
+        sub = pb.field_string(1, name) + pb.field_packed(2, v)
         out += _framed(_LEG_NUMBERS["extra"], len(sub)) + sub
     return bytes(out)
 
