@@ -24,6 +24,9 @@ assert: speed depends on the machine and its load):
 - ``test_trace_encodings``: bytes per row of each primary column under each encoding (the table
   in :mod:`wpsim.logs.codec`); ``test_packed_codec_vs_protobuf``: the hand-written packed-column
   encoder against the protobuf package's classes; ``test_chunk_crc``: CRC-32 against zstd.
+- ``test_mcap_package_writer``, ``test_mcap_package_reader``: the ``mcap`` package's writer and
+  reader against wpsim's on the same records, ``package_time_ratio`` (the package's time over
+  wpsim's; :mod:`wpsim.logs.mcapio` keeps its own code where it is above ~1.1).
 
 Each checks its result: every run complete in the file, one row per robot-step, every run in
 the tables.
