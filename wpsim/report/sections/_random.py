@@ -7,9 +7,24 @@ import numpy as np
 import polars as pl
 
 from wpsim.report.context import Context
+from wpsim.report.jobs import recorded_command
+from wpsim.report.model import Section
 from wpsim.report.text import gains_text, settings_text
 
-__all__ = ["random_caption", "random_missing"]
+__all__ = ["random_caption", "random_inputs", "random_missing"]
+
+
+def random_inputs(
+    ctx: Context, key: str, title: str, sweep: str
+) -> tuple[pl.DataFrame, str, Section | None]:
+    """The runs of random polylines, the command that made them (as their logs record it, else
+    ``sweep``) and, when there are none, the section ``key`` saying so (else None)."""
+    runs = ctx.inputs.random_runs()
+    command = recorded_command(ctx.inputs.logs_of(runs), sweep)
+    empty = None
+    if runs.height == 0:
+        empty = Section(key, title, missing=random_missing(ctx), command=command)
+    return runs, command, empty
 
 
 def random_missing(ctx: Context) -> tuple[str, ...]:

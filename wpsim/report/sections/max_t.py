@@ -5,9 +5,8 @@ from __future__ import annotations
 
 from wpsim.report import figures as figs
 from wpsim.report.context import Context
-from wpsim.report.jobs import recorded_command
 from wpsim.report.model import FigureRef, Section, Table
-from wpsim.report.sections._random import random_caption, random_missing
+from wpsim.report.sections._random import random_caption, random_inputs
 from wpsim.report.tables import default_gains, max_cross_track_table
 from wpsim.report.text import num
 
@@ -17,10 +16,9 @@ TITLE = "Distribution of max |T| per controller (random sharp-turn polylines, de
 
 
 def build(ctx: Context) -> Section:
-    runs = ctx.inputs.random_runs()
-    command = recorded_command(ctx.inputs.logs_of(runs), ctx.job.sweep_random)
-    if runs.height == 0:
-        return Section("max-t", TITLE, missing=random_missing(ctx), command=command)
+    runs, command, empty = random_inputs(ctx, "max-t", TITLE, ctx.job.sweep_random)
+    if empty is not None:
+        return empty
     runs = default_gains(runs)
     fig, axes = figs.new_figure(1, 1, width=7.0, height=4.0)
     figs.max_cross_track_distribution(axes[0, 0], runs)

@@ -9,9 +9,8 @@ import polars as pl
 from wpsim.report import figures as figs
 from wpsim.report.context import Context
 from wpsim.report.inputs import TABLE3_METRICS
-from wpsim.report.jobs import recorded_command
 from wpsim.report.model import FigureRef, Section, Table
-from wpsim.report.sections._random import random_caption, random_missing
+from wpsim.report.sections._random import random_caption, random_inputs
 from wpsim.report.tables import default_gains
 from wpsim.report.text import num
 
@@ -21,10 +20,9 @@ TITLE = "Errors against turn angle (random sharp-turn polylines, default gains)"
 
 
 def build(ctx: Context) -> Section:
-    runs = ctx.inputs.random_runs()
-    command = recorded_command(ctx.inputs.logs_of(runs), ctx.job.sweep_random)
-    if runs.height == 0:
-        return Section("turn-angle", TITLE, missing=random_missing(ctx), command=command)
+    runs, command, empty = random_inputs(ctx, "turn-angle", TITLE, ctx.job.sweep_random)
+    if empty is not None:
+        return empty
     ctx.note("aggregating the random sweep per turn (wpsim.analysis.turn_table)")
     agg, how, missing = ctx.turns()
     if agg is None:
