@@ -20,11 +20,12 @@ written, so a process killed at any moment leaves every completed chunk readable
 
 Why not the ``mcap`` package's Writer and reader for the chunks and messages (its record classes
 serialize and parse everything else here): on the same records, ``mcap.writer.Writer`` took
-2.2x the wall time of :class:`McapWriter` (it compresses at zstd level 3, which it does not let
-one change, on the calling thread) and ``mcap.reader.make_reader(f).iter_messages()`` 1.75x that
-of :func:`read_chunk` with :func:`iter_messages` (one thread each), on the paper sweep's log
-(17.6 MB of messages; ``python -m pytest bench/bench_logging.py -k mcap_package``,
-``package_time_ratio``; a shared 2-core VM, noisy).
+1.86x the wall time of :class:`McapWriter` (it compresses at zstd level 3, which it does not let
+one change, on the calling thread) and ``mcap.reader.make_reader(f).iter_messages()`` 1.49x that
+of :func:`read_chunk` with :func:`iter_messages` (one thread each), on a logged sweep of every
+controller (114 MB of messages; ``WPSIM_BENCH_LOG_ROBOT_STEPS=2e6 python -m pytest
+bench/bench_logging.py -k mcap_package``, ``package_time_ratio``; on the paper sweep's 17.6 MB:
+2.2x and 1.75x; a shared 2-core VM, noisy).
 
 Reader (:func:`open_mcap`). A complete file is read through its summary (chunk indexes say which
 channels each chunk holds). A file without a valid footer — truncated, or still being written
