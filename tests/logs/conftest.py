@@ -111,5 +111,7 @@ def write_hand_log(
             sink = log.begin_batch(b, infos, controller=str(infos[0]["controller"]), dt=dt)
             for rec in records:
                 fields = {k: v for k, v in rec.items() if k not in ("step", "robot")}
-                sink.record(int(rec["step"]), rec["robot"], fields)
+                robot = np.asarray(rec["robot"], dtype=np.int64)
+                step = np.full(robot.shape[0], int(rec["step"]), np.int64)
+                sink.record_rows(robot, step, fields)
             log.end_batch(sink, metrics, dt=dt)

@@ -328,12 +328,6 @@ class BatchSink:
         data = self._poses.encode(t, x, y, h)  # type: ignore[union-attr]
         self._log._emit(self._pose_channel, t, [data])  # type: ignore[arg-type]
 
-    def record(self, step: int, robot: I64, fields: dict[str, np.ndarray]) -> None:
-        """The former per-step protocol (:class:`wpsim.sim.StepSink`): the rows of the robots
-        running at ``step``, in robot order."""
-        robot = np.asarray(robot, dtype=np.int64)
-        self.record_rows(robot, np.full(robot.shape[0], int(step), np.int64), fields)
-
     # -- completions
     def complete(self, index: I64, metrics: RunMetrics) -> None:
         """Log runs that have completed (``index``: their lanes in the batch; ``metrics``:
