@@ -4,6 +4,11 @@ Every module of ``wpsim`` is assigned a layer by :data:`LAYERS` (by its dotted n
 it lives in); the test reads every module's source, collects every ``import`` and ``from … import``
 (module-level and inside functions alike) of a ``wpsim`` module, and fails on one that reaches a
 higher layer, naming the file, the line and both layers. A new module must be given a layer here.
+
+No import cycle either, within a layer too: the same imports (those under ``TYPE_CHECKING`` and
+through ``importlib.import_module`` with a literal name included) make a graph of the modules,
+and :func:`test_no_import_cycles` fails on any cycle of it (graphlib), naming its modules and the
+line of each import.
 """
 
 from __future__ import annotations
