@@ -1,9 +1,10 @@
 """Reading a sweep's log into polars: a runs table and a lazy trace table.
 
-:func:`open_log` checks the file (MCAP, complete or recovered, channels with schemas wpsim knows)
-and reads the runs; :meth:`Log.trace` is a :class:`polars.LazyFrame` over the trace that decodes
-only the columns a query uses, chunk by chunk, on a thread pool (zstd releases the GIL), with
-every numeric column a zero-copy :func:`numpy.frombuffer` view of the decompressed chunk.
+:func:`open_file` (reached through :func:`wpsim.logs.open_log`) checks the file (MCAP, complete
+or recovered, channels with schemas wpsim knows) and reads the runs; :meth:`Log.trace` is a
+:class:`polars.LazyFrame` over the trace that decodes only the columns a query uses, chunk by
+chunk, on a thread pool (zstd releases the GIL), with every numeric column a zero-copy
+:func:`numpy.frombuffer` view of the decompressed chunk.
 
 Runs table (:attr:`Log.runs`, one row per run, sorted by run):
 
@@ -78,13 +79,14 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypeVar
+from typing import TypeVar
 
 import numpy as np
 import polars as pl
 import zstandard
 
 from wpsim.kernel import fmath
+from wpsim.legs import HIST_BITS
 from wpsim.logs import codec, foxglove, schemas
 from wpsim.logs import protobuf as pb
 from wpsim.logs.mcapio import (
@@ -96,9 +98,6 @@ from wpsim.logs.mcapio import (
 )
 from wpsim.logs.writer import COLUMNS_NAME, METADATA_NAME, ROBOT_FIELDS
 from wpsim.metrics import METRIC_COLUMNS, SAFETY_COLUMNS
-
-if TYPE_CHECKING:
-    from wpsim.logs.shards import ShardedLog
 
 #: Trace columns and dtypes, in table order.
 TRACE_SCHEMA: dict[str, pl.DataType] = {
@@ -477,14 +476,14 @@ class Legs:
             ``hist_start``/``hist_size``: where its histogram is in the arrays below; further
             per-leg columns (``extra``: e.g. safety metrics) by name.
         hist_bin, hist_count: (H,) uint32: bins (``(bits of |T|) >> (52 - hist_bits)``) and
-            their counts; :func:`wpsim.logs.codec.hist_value` gives a bin's value.
+            their counts; :func:`wpsim.legs.hist_value` gives a bin's value.
         hist_bits: bins per octave, log2.
     """
 
     table: pl.DataFrame
     hist_bin: np.ndarray
     hist_count: np.ndarray
-    hist_bits: int = codec.HIST_BITS
+    hist_bits: int = HIST_BITS
     extra: dict[str, np.ndarray] = field(default_factory=dict)
 
     @classmethod
@@ -514,7 +513,7 @@ class Legs:
             pl.concat(tables, how="diagonal"),
             np.concatenate(bins),
             np.concatenate(counts),
-            bits.pop() if bits else codec.HIST_BITS,
+            bits.pop() if bits else HIST_BITS,
         )
 
 
@@ -657,7 +656,27 @@ _DERIVED_ROW = {
 
 
 @dataclass(eq=False)
-class Log:
+class OpenedLog:
+    """What a log and a sharded sweep (:class:`wpsim.logs.shards.ShardedLog`) have alike: the
+    path, whether complete (and if not, why), the ``wpsim`` metadata and the runs table."""
+
+    path: str
+    complete: bool
+    problem: str | None
+    metadata: dict[str, str]
+    runs: pl.DataFrame
+
+    @property
+    def n_runs(self) -> int:
+        return self.runs.height
+
+    @property
+    def n_complete(self) -> int:
+        return int(self.runs["complete"].sum())
+
+
+@dataclass(eq=False)
+class Log(OpenedLog):
     """A wpsim sweep log opened by :func:`open_log`.
 
     Attributes:
@@ -669,25 +688,12 @@ class Log:
         runs: the runs table (module docstring).
     """
 
-    path: str
-    complete: bool
-    problem: str | None
-    metadata: dict[str, str]
-    runs: pl.DataFrame
     _mcap: McapFile
     _trace_channel: int | None
     _legs_channel: int | None = None
     _infos: dict[int, dict[str, object]] = field(default_factory=dict, repr=False)
     _legs: Legs | None = field(default=None, repr=False)
     _tables: _RunTables | None = field(default=None, repr=False)
-
-    @property
-    def n_runs(self) -> int:
-        return self.runs.height
-
-    @property
-    def n_complete(self) -> int:
-        return int(self.runs["complete"].sum())
 
     @property
     def trace_mode(self) -> str:
@@ -1031,25 +1037,9 @@ def _hostile(path: str) -> Iterator[None]:
         ) from None
 
 
-def open_log(path: str | os.PathLike[str], *, recover: bool = False) -> Log | ShardedLog:
-    """Open a wpsim sweep log and read its runs table.
-
-    Args:
-        path: an MCAP file written by ``wpsim sweep`` (or its ``.partial`` file), or a sharded
-            sweep: its shard directory or a glob of its shards (:mod:`wpsim.logs.shards`),
-            opened as one :class:`~wpsim.logs.shards.ShardedLog` with the same attributes.
-        recover: accept an unfinished file (killed sweep, truncated copy) and use every complete
-            chunk in it. A file whose name ends in ``.partial`` is always read this way.
-
-    Raises:
-        LogError: not MCAP; corrupted; truncated/unfinished without ``recover``; a log of
-            another format version; a channel whose schema wpsim does not know; not a wpsim
-            log. The message names the file.
-    """
-    from wpsim.logs import shards
-
-    if shards.is_sharded(path):
-        return shards.open_shards(path, recover=recover)
+def open_file(path: str | os.PathLike[str], *, recover: bool = False) -> Log:
+    """:func:`wpsim.logs.open_log` for one MCAP file (or its ``.partial`` file): the same
+    arguments and errors."""
     path = os.fspath(path)
     recover = recover or path.endswith(".partial")
     with _hostile(path):
@@ -1068,18 +1058,3 @@ def open_log(path: str | os.PathLike[str], *, recover: bool = False) -> Log | Sh
         _legs_channel=topics.get(schemas.TOPIC_LEGS),
         _infos=infos,
     )
-
-
-def read_runs(path: str | os.PathLike[str], *, recover: bool = False) -> pl.DataFrame:
-    """The runs table of a log or sharded sweep (see :func:`open_log`)."""
-    return open_log(path, recover=recover).runs
-
-
-def read_legs(path: str | os.PathLike[str], *, recover: bool = False) -> Legs:
-    """The per-leg statistics of a log (see :meth:`Log.legs`)."""
-    return open_log(path, recover=recover).legs()
-
-
-def scan_trace(path: str | os.PathLike[str], *, recover: bool = False) -> pl.LazyFrame:
-    """The trace table of a log or sharded sweep as a lazy frame (see :meth:`Log.trace`)."""
-    return open_log(path, recover=recover).trace()

@@ -36,6 +36,7 @@ from importlib import resources
 
 import numpy as np
 
+from wpsim.legs import HIST_BITS
 from wpsim.logs import codec
 from wpsim.logs import protobuf as pb
 from wpsim.metrics import METRIC_COLUMNS
@@ -117,16 +118,7 @@ FLOAT_COLUMNS: tuple[str, ...] = (
 INT_COLUMNS: tuple[str, ...] = ("waypoint",)
 _IDEAL_PRIMARY = ("x", "y", "heading", "v_cmd", "omega_cmd", "waypoint")
 #: Derived columns of the ideal model, recomputed by the reader (:mod:`wpsim.logs.codec`).
-IDEAL_DERIVED: tuple[str, ...] = (
-    "v",
-    "omega",
-    "wheel_right",
-    "wheel_left",
-    "x_e",
-    "y_e",
-    "theta_e",
-    "cross_track",
-)
+IDEAL_DERIVED: tuple[str, ...] = tuple(c for c in FLOAT_COLUMNS if c not in _IDEAL_PRIMARY)
 
 
 #: Trace columns beyond the ideal model's, by robot model (float64 each): the reader's trace
@@ -213,7 +205,7 @@ def encode_trace_block(
         pb.field_varint(1, batch) + pb.field_double(2, dt) + pb.field_varint(3, stride)
     )
     for number, arr in ((4, seg_run.astype("<u4")), (5, seg_first.astype("<u4")), (6, rows)):
-        head += _framed(number, arr.nbytes) + arr.tobytes()
+        head += pb.field_packed(number, arr)
     pieces: list[tuple[bytes, int, str, np.ndarray]] = []
     total = len(head)
     for name, col in columns.items():
@@ -356,14 +348,14 @@ def encode_legs(
     out = bytearray()
     for name, dtype in LEG_FIELDS.items():
         arr = np.ascontiguousarray(columns[name], dtype=dtype)
-        out += _framed(_LEG_NUMBERS[name], arr.nbytes) + arr.tobytes()
-    out += pb.field_varint(_LEG_NUMBERS["hist_bits"], codec.HIST_BITS)
+        out += pb.field_packed(_LEG_NUMBERS[name], arr)
+    out += pb.field_varint(_LEG_NUMBERS["hist_bits"], HIST_BITS)
     for name, arr in (("hist_size", hist_size), ("hist_bin", hist_bin), ("hist_count", hist_count)):
         a = np.ascontiguousarray(arr, dtype="<u4")
-        out += _framed(_LEG_NUMBERS[name], a.nbytes) + a.tobytes()
+        out += pb.field_packed(_LEG_NUMBERS[name], a)
     for name, values in (extra or {}).items():
         v = np.ascontiguousarray(values, dtype="<f8")
-        sub = pb.field_string(1, name) + _framed(2, v.nbytes) + v.tobytes()
+        sub = pb.field_string(1, name) + pb.field_packed(2, v)
         out += _framed(_LEG_NUMBERS["extra"], len(sub)) + sub
     return bytes(out)
 
@@ -419,7 +411,7 @@ def decode_legs(buf: bytes | memoryview, start: int, end: int) -> dict[str, np.n
     if out["hist_bin"].size != total or out["hist_count"].size != total:
         raise TraceBlockError("its histograms do not add up")
     if "hist_bits" not in out:
-        out["hist_bits"] = np.array(codec.HIST_BITS)
+        out["hist_bits"] = np.array(HIST_BITS)
     return out
 
 
