@@ -371,27 +371,36 @@ def test_selector_invariants(path: Polyline, tol: float, name: str) -> None:
 
 @dataclass
 class ListSink:
-    calls: list[tuple[int, np.ndarray, dict[str, np.ndarray]]] = field(default_factory=list)
+    """A trace sink that keeps every block it is handed."""
 
-    def record(self, step: int, robot: np.ndarray, fields: dict[str, np.ndarray]) -> None:
-        self.calls.append((step, robot.copy(), {k: np.array(v) for k, v in fields.items()}))
+    calls: list[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]] = field(default_factory=list)
+
+    def record_rows(self, run: np.ndarray, step: np.ndarray, fields: dict[str, np.ndarray]) -> None:
+        self.calls.append((run.copy(), step.copy(), {k: np.array(v) for k, v in fields.items()}))
 
 
 def test_trace_sink_streams_what_the_trace_holds() -> None:
     paths = [turn(90.0, leg=60.0), turn(45.0, leg=150.0), turn(135.0, leg=90.0)]
     sink = ListSink()
-    streamed = simulate(paths, CrossTrack(), trace=sink)
+    done: list[np.ndarray] = []
+    streamed = simulate(
+        paths, CrossTrack(), trace=sink, report_every=7, on_complete=lambda r, _m: done.append(r)
+    )
     kept = simulate(paths, CrossTrack(), trace=True)
     assert streamed.trace is None
     assert kept.trace is not None
-    assert [c[0] for c in sink.calls] == list(range(len(sink.calls)))
-    for _, robot, fields in sink.calls:
-        assert np.all(np.diff(robot) > 0)  # increasing robot order
+    assert len(sink.calls) > 1  # streamed in blocks: a run's rows are handed over before it ends
+    assert sorted(np.concatenate(done).tolist()) == [0, 1, 2]
+    for run, step, fields in sink.calls:
         assert set(fields) == {*TRACE_FIELDS, "waypoint"}
-        assert all(v.shape == robot.shape for v in fields.values())
-    robot = np.concatenate([c[1] for c in sink.calls])
-    order = np.argsort(robot, kind="stable")
-    np.testing.assert_array_equal(robot[order], kept.trace.robot)
+        assert all(v.shape == run.shape == step.shape for v in fields.values())
+    run = np.concatenate([c[0] for c in sink.calls])
+    step = np.concatenate([c[1] for c in sink.calls])
+    order = np.lexsort((step, run))
+    # each run's rows arrive in increasing step order, across blocks too
+    assert (np.argsort(run, kind="stable") == order).all()
+    np.testing.assert_array_equal(run[order], kept.trace.robot)
+    np.testing.assert_array_equal(step[order], kept.trace.step)
     for name in (*TRACE_FIELDS, "waypoint"):
         col = np.concatenate([c[2][name] for c in sink.calls])[order]
         np.testing.assert_array_equal(col, kept.trace[name], err_msg=name)

@@ -156,16 +156,6 @@ class TraceSink(Protocol):
     def record_rows(self, run: I64, step: I64, fields: dict[str, np.ndarray]) -> None: ...
 
 
-class StepSink(Protocol):
-    """The former trace protocol, one call per step: ``record(step, robot, fields)`` with the
-    robot indices of every robot running at that step, in increasing order, and their
-    :data:`TRACE_FIELDS` plus ``waypoint`` (m,) arrays; steps in increasing order. Still
-    accepted (a sink without ``record_rows``): the simulation then keeps every robot in its own
-    lane on one thread, so that all robots step together, and pays a Python call per step."""
-
-    def record(self, step: int, robot: I64, fields: dict[str, np.ndarray]) -> None: ...
-
-
 @dataclass(frozen=True, slots=True, eq=False)
 class Trace:
     """A full trace in long form: one row per robot per step, sorted by (robot, step).
@@ -304,7 +294,7 @@ def simulate(
     settings: SimSettings | None = None,
     start: Pose | None = None,
     path_index: Sequence[int] | None = None,
-    trace: bool | TraceSink | StepSink = False,
+    trace: bool | TraceSink = False,
     threads: int | None = None,
     lanes: int | None = None,
     on_complete: CompletionCallback | None = None,
@@ -325,8 +315,7 @@ def simulate(
         start: (N,) start poses; by default each robot is on its first waypoint facing the second.
         path_index: (N,) index into ``paths`` of each robot's polyline; by default robot j runs
             ``paths[j]`` (or the single path for all).
-        trace: True to keep a full trace in memory, or a :class:`TraceSink` (or a former
-            :class:`StepSink`) to stream it.
+        trace: True to keep a full trace in memory, or a :class:`TraceSink` to stream it.
         threads: worker threads (each with its own lanes and a share of the queue); None picks
             every core this process may use when the work pays for it (one for small workloads,
             for a batched controller and for a sink unless ``lanes`` is given). Results do not
@@ -409,10 +398,10 @@ def simulate(
         sink = None
     else:
         sink = trace
-        if not (hasattr(sink, "record_rows") or hasattr(sink, "record")):
+        if not hasattr(sink, "record_rows"):
             raise TypeError(
-                f"trace must be a bool or a sink with record_rows(run, step, fields) (or the "
-                f"former record(step, robot, fields)), got {type(sink).__name__}"
+                f"trace must be a bool or a sink with record_rows(run, step, fields), got "
+                f"{type(sink).__name__}"
             )
     dt = float(settings.dt)
     exact = settings.integrator == "exact"
@@ -455,7 +444,6 @@ def simulate(
         **extra,  # type: ignore[arg-type]
     )
     rows_cb, done_cb = _callbacks(sink, on_complete, dt)
-    legacy = sink is not None and not hasattr(sink, "record_rows")
     user_sink = sink is not None and not isinstance(sink, _Recorder)
     max_ticks = report_every or engine.MAX_TICKS
     name = controller.name
@@ -464,7 +452,7 @@ def simulate(
     law = compiled_law(controller)
     if law is not None:
         kernel, law_id = _fused_kernel(law, tuple(getattr(controller, "law_options", ())), real)
-        if legacy or (user_sink and lanes is None and threads is None):
+        if user_sink and lanes is None and threads is None:
             n_threads, n_lanes = 1, n
         else:
             n_threads = engine.auto_threads(runs, threads)
@@ -474,7 +462,7 @@ def simulate(
             runs,
             law_id=law_id,
             lopt=build.option_values(tuple(getattr(controller, "law_options", ()))),
-            lanes=min(n_lanes, n) if not legacy else n,
+            lanes=min(n_lanes, n),
             threads=n_threads,
             rows=rows_cb,
             done=done_cb,
@@ -483,7 +471,7 @@ def simulate(
         engine_name = "fused"
     else:
         kernel = build.batched(real, engine.warm_batched)
-        n_lanes = n if legacy else min(lanes or engine.BATCHED_LANES, n)
+        n_lanes = min(lanes or engine.BATCHED_LANES, n)
         outcome = engine.run_batched(
             kernel.module,
             _batched_command(controller, robot, batch, dt),
@@ -585,21 +573,10 @@ def _callbacks(
     runs to their metrics for ``on_complete``."""
     rows_cb = None
     if sink is not None:
-        deliver = getattr(sink, "record_rows", None)
+        deliver = sink.record_rows  # type: ignore[attr-defined]
 
         def rows_cb(run: I64, step: I64, raw: dict[str, np.ndarray]) -> None:
-            fields = trace_schema.derive(step, raw, dt)
-            if deliver is not None:
-                deliver(run, step, fields)
-                return
-            # a StepSink: every robot in its own lane, one thread, so the rows are whole steps
-            cuts = np.flatnonzero(np.diff(step)) + 1
-            for lo, hi in zip(
-                np.concatenate([[0], cuts]), np.concatenate([cuts, [step.shape[0]]]), strict=True
-            ):
-                sink.record(  # type: ignore[attr-defined]
-                    int(step[lo]), run[lo:hi], {k: v[lo:hi] for k, v in fields.items()}
-                )
+            deliver(run, step, trace_schema.derive(step, raw, dt))
 
     done_cb = None
     if on_complete is not None:

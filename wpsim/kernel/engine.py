@@ -213,10 +213,6 @@ def auto_threads(runs: Runs, threads: int | None) -> int:
     return max(1, min(cores, by_work, runs.n))
 
 
-class SimulationStopped(Exception):
-    """A worker thread failed (its error is re-raised in the calling thread)."""
-
-
 @dataclass
 class _Shared:
     """What the workers of one simulation share."""
