@@ -36,6 +36,7 @@ LAYERS: dict[str, int] = {
     "wpsim.progress": 0,
     "wpsim.textformat": 0,
     "wpsim.configfile": 0,
+    "wpsim.options": 0,
     "wpsim.budget": 0,
     # logs
     "wpsim.logs": 1,

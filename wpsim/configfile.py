@@ -17,11 +17,16 @@ A core-level helper: it imports nothing from wpsim.
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
+import functools
+import json
 import math
 import os
 import tomllib
-from collections.abc import Callable, Collection, Mapping, Sequence
-from typing import TypeVar
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, Self, TypeVar
 
 __all__ = [
     "Table",
@@ -218,10 +223,16 @@ def choice(options: Sequence[str] | Collection[str]) -> Callable[[object], str]:
 
 def realism_table(value: object) -> tuple[tuple[str, object], ...]:
     """A table of robot-model parameters (keys :attr:`wpsim.realism.Parameter.key`, e.g.
-    ``{ latency = 0, slip-sigma = 0.1 }``) as (field name, value) pairs, each value parsed by
-    :func:`wpsim.realism.parse_value`."""
+    ``{ latency = 0, slip-sigma = 0.1 }``, or the flag's text ``latency=0,slip-sigma=0.1``) as
+    (field name, value) pairs, each value parsed by :func:`wpsim.realism.parse_value`."""
     from wpsim.realism import PARAMETERS, parse_value
 
+    if isinstance(value, str):
+        items = [item.partition("=") for item in value.split(",")]
+        bad = next((k for k, sep, _ in items if not sep), None)
+        if bad is not None:
+            raise ValueError(f"expected KEY=VALUE, got {bad!r}")
+        value = {k.strip(): v.strip() for k, _, v in items}
     if not isinstance(value, Mapping):
         raise ValueError(f"expected a table of robot-model parameters, got {value!r}")
     by_key = {p.key: p.name for p in PARAMETERS}
@@ -234,3 +245,327 @@ def realism_table(value: object) -> tuple[tuple[str, object], ...]:
         except ValueError as exc:
             raise ValueError(f"{key}: {exc}") from None
     return tuple(out)
+
+
+# --------------------------------------------------------------------------- declared keys
+
+
+@dataclass(frozen=True, slots=True)
+class Key:
+    """One option, declared once: a key of a config file and the flag of a command.
+
+    From a list of keys, :func:`add_flags` makes a parser's flags and :class:`Keys` reads a
+    file, reads the flags and lays them over the file: the key ``pose-rate`` is the flag
+    ``--pose-rate`` and the attribute ``pose_rate`` (its ``dest``), and the same :attr:`parse`
+    reads the file's value and the flag's text.
+
+    Attributes:
+        help: the flag's help text: what it is, its unit and its default.
+        parse: the value parser (of this module: a file's value or a flag's text, ValueError);
+            None: a string, one of :attr:`choices` if given.
+        default: the value when the key is not given.
+        metavar, choices, action, nargs, const: the flag's, for argparse (with ``choices``
+            the file's value must be one of them, and argparse words the flag's error).
+        group: the title of the flag's group in ``--help``, or (title, description); None:
+            the parser's own options.
+        exclusive: keys that share it are mutually exclusive flags, a file gives at most one
+            of them, and a flag among them replaces the file's whole set.
+        file: a key of the config file too (False: a flag only, such as ``--force``).
+        name: the key (set from the field name when it is a field of a :class:`Keys` class).
+        flags: the flag's strings when not ``--<name>`` (a positional argument: its name).
+        dest: the attribute (set from the name).
+        build: for a field of a config class, the key's value (given or default) to the
+            field's (e.g. files to what they hold).
+        write: the field's value to the key's in a config file (default: tuples as lists).
+        record: in the configuration a log records: "always", "changed" (only when not the
+            default) or "never" (where the work goes, not what it is).
+    """
+
+    help: str
+    parse: Callable[[object], Any] | None = None
+    default: Any = None
+    metavar: str | None = None
+    choices: Sequence[str] | None = None
+    group: str | tuple[str, str] | None = None
+    exclusive: str | None = None
+    action: Any = None
+    nargs: str | None = None
+    const: Any = None
+    file: bool = True
+    name: str = ""
+    flags: tuple[str, ...] = ()
+    dest: str = ""
+    build: Callable[[Any], Any] | None = None
+    write: Callable[[Any], Any] | None = None
+    record: str = "always"
+
+    def __post_init__(self) -> None:
+        if self.name and not self.dest:
+            object.__setattr__(self, "dest", self.name.replace("-", "_"))
+
+    @property
+    def parser(self) -> Callable[[object], Any]:
+        """:attr:`parse`, else a string (one of :attr:`choices` if given)."""
+        if self.parse is not None:
+            return self.parse
+        return text if self.choices is None else choice(self.choices)
+
+    def resolved(self, field_name: str) -> Key:
+        """This key as the field ``field_name`` of a class declares it (its name unless the
+        key has one, and the dest of the name)."""
+        name = self.name or field_name.replace("_", "-")
+        return dataclasses.replace(self, name=name, dest=name.replace("-", "_"))
+
+    def add_to(self, parser: Any, *, given: bool) -> None:
+        """Add the flag to ``parser`` (a parser or a group); its default is None if ``given``
+        (a config file fills what the flags leave out), else :attr:`default`."""
+        flags = self.flags or (f"--{self.name}",)
+        options: dict[str, Any] = {"help": self.help, "default": None if given else self.default}
+        if flags[0].startswith("-"):
+            options["dest"] = self.dest
+        switch = self.action in ("store_true", "store_const", argparse.BooleanOptionalAction)
+        if self.choices is not None:
+            options["choices"] = self.choices
+        elif not switch:
+            options["type"] = arg_type(self.parser, self.dest or self.name)
+        for name in ("metavar", "action", "nargs", "const"):
+            if getattr(self, name) is not None:
+                options[name] = getattr(self, name)
+        parser.add_argument(*flags, **options)
+
+
+def key(default: Any = dataclasses.MISSING, help: str = "", **options: Any) -> Any:
+    """A field of a :class:`Keys` class: None unless given, its :class:`Key` in the metadata
+    (``like=KEY``: that key, with the options given changed)."""
+    return dataclasses.field(default=None, metadata={"keys": (_key(default, help, options),)})
+
+
+def option(default: Any, help: str = "", *, keys: tuple[Key, ...] = (), **options: Any) -> Any:
+    """A field of a config class that is also a key (:func:`keys_of` makes its keys class;
+    ``like=KEY`` as for :func:`key`). With ``keys``, the field is made from several keys by
+    the class itself (not by :func:`built` and :func:`options_of`)."""
+    own = keys or (_key(default, help, options),)
+    return dataclasses.field(default=default, metadata={"keys": own, "by_hand": bool(keys)})
+
+
+def _key(default: Any, help: str, options: dict[str, Any]) -> Key:
+    like = options.pop("like", None)
+    if help:
+        options["help"] = help
+    if default is not dataclasses.MISSING:
+        options["default"] = default
+    return Key(**options) if like is None else dataclasses.replace(like, **options)
+
+
+def declared(cls: type) -> tuple[Key, ...]:
+    """The keys declared by the fields of the dataclass ``cls``, in their order."""
+    return tuple(k for _, k in _fields(cls))
+
+
+@functools.cache
+def _fields(cls: type) -> tuple[tuple[str | None, Key], ...]:
+    """(attribute, key) of each key of ``cls``; the attribute is None for a key of a field
+    made by hand."""
+    out: list[tuple[str | None, Key]] = []
+    for f in dataclasses.fields(cls):
+        keys = f.metadata.get("keys", ())
+        if f.metadata.get("by_hand"):
+            out += [(None, k.resolved(k.name)) for k in keys]
+        else:
+            out += [(f.name, k.resolved(f.name)) for k in keys]
+    return tuple(out)
+
+
+def add_flags(parser: argparse.ArgumentParser, keys: Iterable[Key], *, given: bool = False) -> None:
+    """Add the flags of ``keys`` in order, each to its group (made on first use), the keys
+    sharing :attr:`Key.exclusive` in one mutually exclusive group."""
+    groups: dict[object, Any] = {}
+    for k in keys:
+        where: Any = parser
+        if k.group is not None:
+            if k.group not in groups:
+                title = (k.group,) if isinstance(k.group, str) else k.group
+                groups[k.group] = parser.add_argument_group(*title)
+            where = groups[k.group]
+        if k.exclusive is not None:
+            if (k.group, k.exclusive) not in groups:
+                groups[k.group, k.exclusive] = where.add_mutually_exclusive_group()
+            where = groups[k.group, k.exclusive]
+        k.add_to(where, given=given)
+
+
+def inserted(keys: Iterable[Key], after: Mapping[str, tuple[Key, ...]]) -> tuple[Key, ...]:
+    """``keys`` with the keys ``after[dest]`` inserted after the key ``dest`` (a command's own
+    flags among those of its config file)."""
+    return tuple(item for k in keys for item in (k, *after.get(k.dest, ())))
+
+
+def arg_type(parse: Callable[[object], T], name: str) -> Callable[[str], T]:
+    """argparse ``type=`` from a value parser of this module: a flag accepts what the matching
+    file key accepts, and its ValueError becomes argparse's ``argument --flag: message``."""
+
+    def convert(value: str) -> T:
+        try:
+            return parse(value)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    convert.__name__ = name
+    return convert
+
+
+class Keys:
+    """Base of a frozen dataclass whose fields are the keys of a config file (None: not
+    given), each declared once by :func:`key` (or made by :func:`keys_of` from a config
+    class's :func:`option` fields). It reads a file (:meth:`from_mapping`, :meth:`from_toml`)
+    and the flags (:meth:`from_args`), and lays one over the other (:meth:`merged`)."""
+
+    __slots__ = ()
+    #: What the file is called in messages.
+    FILE: ClassVar[str] = "config file"
+
+    @classmethod
+    def flags(cls) -> tuple[Key, ...]:
+        """Every key, in the order of the fields (of ``--help``)."""
+        return declared(cls)
+
+    @classmethod
+    def keys(cls) -> tuple[str, ...]:
+        """The keys a file may hold."""
+        return tuple(k.name for k in declared(cls) if k.file)
+
+    @classmethod
+    def _sets(cls) -> dict[str, list[str]]:
+        """The dests of each :attr:`Key.exclusive` set of keys."""
+        sets: dict[str, list[str]] = {}
+        for k in declared(cls):
+            if k.exclusive is not None and k.file:
+                sets.setdefault(k.exclusive, []).append(k.dest)
+        return sets
+
+    @classmethod
+    def from_mapping(cls, table: Mapping[str, object], *, source: str = "") -> Self:
+        """The keys of ``table`` (a parsed file), each checked; ``source`` names the file in
+        errors. Raises ValueError for an unknown key (listing the keys), a bad value (naming
+        the file and the key) or two keys of an exclusive set."""
+        t = Table(table, cls.keys(), source)
+        keys = cls(**{k.dest: t.get(k.name, k.parser) for k in declared(cls) if k.file})
+        for members in cls._sets().values():
+            given = [m.replace("_", "-") for m in members if getattr(keys, m) is not None]
+            if len(given) > 1:
+                where = f"{source}: " if source else ""
+                raise ValueError(f"{where}give at most one of the keys {', '.join(given)}")
+        return keys
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike[str]) -> Self:
+        """The keys of the file ``path`` (see :meth:`from_mapping`)."""
+        return cls.from_mapping(read_toml(path, cls.FILE), source=os.fspath(path))
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> Self:
+        """The flags given (not None); a repeated flag (``action="append"``) gives the items
+        of all its values."""
+        values = {}
+        for k in declared(cls):
+            value = getattr(args, k.dest, None)
+            if k.action == "append" and value is not None:
+                value = tuple(item for part in value for item in part)
+            values[k.dest] = value
+        return cls(**values)
+
+    def merged(self, over: Self) -> Self:
+        """These keys with those given in ``over`` laid on top; a key of an exclusive set
+        given in ``over`` replaces the whole set (one engine, one training set: the last)."""
+        values = {
+            k.dest: getattr(self, k.dest)
+            if getattr(over, k.dest) is None
+            else getattr(over, k.dest)
+            for k in declared(type(self))
+        }
+        for members in self._sets().values():
+            if any(getattr(over, m) is not None for m in members):
+                values.update({m: getattr(over, m) for m in members})
+        return type(self)(**values)
+
+    def value(self, dest: str) -> Any:
+        """The key's value: given, or its default."""
+        given = getattr(self, dest)
+        return _defaults(type(self))[dest] if given is None else given
+
+    def given(self, names: Mapping[str, str]) -> list[str]:
+        """The flags (values of ``names``) of the keys (dests, the keys of ``names``) given."""
+        return [flag for dest, flag in names.items() if getattr(self, dest) is not None]
+
+
+@functools.cache
+def _defaults(cls: type) -> dict[str, Any]:
+    return {k.dest: k.default for k in declared(cls)}
+
+
+def keys_of(config: type, name: str, base: type = Keys) -> type:
+    """The :class:`Keys` class of the config class ``config``: one field (None unless given)
+    per :func:`option` of ``config``."""
+    fields = [
+        (k.dest, Any, dataclasses.field(default=None, metadata={"keys": (k,)}))
+        for k in declared(config)
+    ]
+    return dataclasses.make_dataclass(name, fields, bases=(base,), frozen=True, slots=True)
+
+
+def options_of(
+    config: object,
+    *,
+    record: bool = False,
+    order: Sequence[str] = (),
+    extra: Mapping[str, object] | None = None,
+) -> dict[str, object]:
+    """The value of each :func:`option` of ``config`` as a config file writes it, by key: the
+    keys named in ``order`` first, then the others in field order; None left out, with
+    ``record`` the keys a log does not record, and a key recorded when "changed" left out at
+    its default."""
+    out: dict[str, object] = {}
+    for attr, k in _fields(type(config)):
+        if attr is None or (record and k.record == "never"):
+            continue
+        value = _written(k, getattr(config, attr))
+        if value is not None and (k.record != "changed" or value != _written(k, k.default)):
+            out[k.name] = value
+    out.update(extra or {})
+    first = {name: out.pop(name) for name in order if name in out}
+    return first | out
+
+
+def _written(k: Key, value: object) -> object:
+    if value is not None and k.write is not None:
+        return k.write(value)
+    return list(value) if isinstance(value, tuple) else value
+
+
+def built(config: type, keys: Keys, **given: object) -> dict[str, object]:
+    """The fields of ``config`` from ``keys``: each key's value (given or default) through
+    its :attr:`Key.build`, by attribute (the fields made by hand left out); ``given``
+    replaces some."""
+    out = {}
+    for attr, k in _fields(config):
+        if attr is not None:
+            value = keys.value(k.dest)
+            out[attr] = value if k.build is None else k.build(value)
+    return out | given
+
+
+def toml_value(value: object) -> str:
+    """``value`` (bool, int, float, str, list, dict) written as TOML."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ("nan" if math.isnan(value) else "inf")
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{json.dumps(k)} = {toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")

@@ -1,0 +1,129 @@
+"""Options that several commands and config files share, each declared once as a
+:class:`wpsim.configfile.Key`: the random-polyline distribution (``wpsim run``, ``wpsim
+sweep``, ``wpsim tune``), one run's simulation settings (``run``, ``paper``, ``tune``), the
+robot preset, the safety corridor and the progress bar. A command or a config class takes a
+key as it is or with its group changed (:func:`in_group`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from wpsim import configfile, defaults, paths
+from wpsim.configfile import Key
+from wpsim.kernel.safety import DEFAULT_CORRIDOR
+from wpsim.paths import RandomPolylineSpec
+from wpsim.robot import PRESETS
+from wpsim.sim import INTEGRATORS
+
+__all__ = [
+    "CORRIDOR",
+    "DT",
+    "INTEGRATOR",
+    "PROGRESS",
+    "RANDOM_SPECS",
+    "ROBOT",
+    "SETTINGS",
+    "SPEC_KEYS",
+    "TOLERANCE",
+    "T_MAX",
+    "in_group",
+]
+
+#: Presets of the random-polyline distribution (key ``spec``).
+RANDOM_SPECS: dict[str, RandomPolylineSpec] = {"sharp": paths.SHARP, "any-turn": paths.ANY_TURN}
+#: The group of one run's simulation settings in ``--help``.
+SETTINGS = "simulation settings"
+
+_RANGE = dict(parse=lambda v: configfile.floats(v, 2), metavar="MIN,MAX")
+#: ``spec``, ``n-waypoints``, ``segment-length``, ``turn-range``: the distribution of random
+#: polylines, a preset with (min, max) ranges replaced (:func:`wpsim.sweep.random_spec`).
+SPEC_KEYS: tuple[Key, ...] = (
+    Key(
+        "random scenario: preset distribution (default sharp: turns of 120-170 degrees; "
+        "any-turn: 0-170 degrees)",
+        name="spec",
+        choices=sorted(RANDOM_SPECS),
+    ),
+    Key(
+        "random scenario: range of the number of waypoints (overrides the preset)",
+        name="n-waypoints",
+        **_RANGE,
+    ),
+    Key(
+        "random scenario: range of segment lengths, mm (overrides the preset)",
+        name="segment-length",
+        **_RANGE,
+    ),
+    Key(
+        "random scenario: range of turn magnitudes, degrees (overrides the preset)",
+        name="turn-range",
+        **_RANGE,
+    ),
+)
+
+#: One run's time step, s.
+DT = Key(
+    f"time step, s (default {defaults.DT:g})",
+    configfile.positive,
+    defaults.DT,
+    metavar="S",
+    group=SETTINGS,
+    name="dt",
+)
+#: Waypoint tolerance d_T of eq. 11, mm.
+TOLERANCE = Key(
+    f"waypoint tolerance d_T of eq. 11, mm (default {defaults.TOLERANCE:g})",
+    configfile.positive,
+    defaults.TOLERANCE,
+    metavar="MM",
+    group=SETTINGS,
+    name="tolerance",
+)
+#: Time limit per run, s (None: the simulator's bound).
+T_MAX = Key(
+    f"time limit per run, s (default {defaults.TIME_FACTOR:g} x path length / v_r + "
+    f"{defaults.TIME_SLACK:g} s)",
+    configfile.positive,
+    metavar="S",
+    group=SETTINGS,
+    name="t-max",
+)
+#: The posture update.
+INTEGRATOR = Key(
+    f"posture update over dt (default {defaults.INTEGRATOR}): forward Euler, or the exact "
+    "unicycle arc for a held command",
+    default=defaults.INTEGRATOR,
+    choices=INTEGRATORS,
+    group=SETTINGS,
+    name="integrator",
+)
+#: The robot's parameters, a key of :data:`wpsim.robot.PRESETS`.
+ROBOT = Key(
+    "robot parameters (default paper: Table II, mm and mm/s, wheel limit 5 rad/s)",
+    default="paper",
+    choices=sorted(PRESETS),
+    name="robot",
+)
+#: Half-width of the safety metrics' corridor, mm (:mod:`wpsim.kernel.safety`).
+CORRIDOR = Key(
+    "half-width of the safety metrics' corridor around the path, mm "
+    f"(default {DEFAULT_CORRIDOR:g})",
+    configfile.nonnegative,
+    DEFAULT_CORRIDOR,
+    metavar="W",
+    name="corridor",
+)
+#: The progress bar of a long command (a flag only).
+PROGRESS = Key(
+    "progress bar on stderr (default: only on a terminal)",
+    action=argparse.BooleanOptionalAction,
+    file=False,
+    name="progress",
+)
+
+
+def in_group(keys: tuple[Key, ...], group: str | tuple[str, str] | None) -> tuple[Key, ...]:
+    """``keys`` in the ``--help`` group ``group``."""
+    return tuple(dataclasses.replace(k, group=group) for k in keys)
