@@ -46,7 +46,7 @@ def _no_work(monkeypatch: pytest.MonkeyPatch) -> None:
         raise AssertionError("work started before the cost was checked")
 
     monkeypatch.setattr(paths, "random_polylines", refuse)
-    monkeypatch.setattr("wpsim.sweep.simulate", refuse)
+    monkeypatch.setattr("wpsim.sweep.run.simulate", refuse)
     monkeypatch.setattr("wpsim.tune.objective.simulate", refuse)
 
 
@@ -161,12 +161,9 @@ def test_ordinary_configs_pass(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
             assert cost.runs == config.n_runs
             checked += 1
         elif step.subcommand == "tune":
-            import argparse
+            from wpsim.commands import build_parser
 
-            parser = argparse.ArgumentParser()
-            sub = parser.add_subparsers()
-            tune_cmd.register(sub)
-            args = parser.parse_args(list(step.args))
+            args = build_parser().parse_args(list(step.args))
             for config in tune_cmd.configs_from_args(args):  # resolve() checks the cost
                 assert config.cost().excess() == []
             checked += 1

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from wpsim.cli import COMMANDS, main, parse_error
+from wpsim.cli import main
+from wpsim.commands import COMMANDS, parse_error
 from wpsim.commands.reproduce import load
 from wpsim.mainjob import MainJob, Step, StepFailed, run
 from wpsim.progress import Progress

@@ -311,11 +311,11 @@ def test_keys_are_the_flags(tmp_path: Path) -> None:
     import argparse
     import dataclasses
 
-    from wpsim.commands.sweep import add_options
+    from wpsim.commands.sweep import add_arguments
     from wpsim.sweep import SweepKeys
 
     parser = argparse.ArgumentParser()
-    add_options(parser)
+    add_arguments(parser)
     dests = set(vars(parser.parse_args([]))) - {"config", "force", "progress"}
     assert dests == {f.name for f in dataclasses.fields(SweepKeys)}
     assert set(SweepKeys.keys()) == {d.replace("_", "-") for d in dests}

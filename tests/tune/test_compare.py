@@ -204,14 +204,9 @@ def test_bad_comparisons_exit_2(
 
 
 def _configs(argv: list[str]) -> list[TuneConfig]:
-    import argparse
+    from wpsim.commands import build_parser
 
-    from wpsim.commands import tune as command
-
-    parser = argparse.ArgumentParser()
-    sub = parser.add_subparsers()
-    command.register(sub)
-    return configs_from_args(parser.parse_args(["tune", *argv]))
+    return configs_from_args(build_parser().parse_args(["tune", *argv]))
 
 
 def test_presets() -> None:

@@ -241,7 +241,8 @@ def test_cli_trains_on_a_sweep_files_paths(
 
 
 def test_tuning_file_and_flags_over_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from wpsim.commands.tune import configs_from_args, register
+    from wpsim.commands import build_parser
+    from wpsim.commands.tune import configs_from_args
     from wpsim.tune.config import TuneKeys
 
     file = tmp_path / "t.toml"
@@ -256,10 +257,7 @@ def test_tuning_file_and_flags_over_it(tmp_path: Path, capsys: pytest.CaptureFix
     assert config.paths[0].length == pytest.approx(200.0)
     assert config.out == str(tmp_path / "out")
 
-    import argparse
-
-    parser = argparse.ArgumentParser()
-    register(parser.add_subparsers())
+    parser = build_parser()
     (from_cli,) = configs_from_args(parser.parse_args(["tune", str(file)]))
     assert from_cli.to_dict() == config.to_dict()  # polylines compare by their waypoints
     assert from_cli.out == config.out

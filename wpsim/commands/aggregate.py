@@ -30,48 +30,51 @@ import sys
 
 import polars as pl
 
-from wpsim import analysis
-from wpsim.cli import UsageError
+from wpsim import analysis, configfile
 from wpsim.commands import _common
+from wpsim.configfile import Key
 from wpsim.logs import shards
+from wpsim.textformat import text_table
 
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "aggregate",
-        help="tables of cross-track and velocity error per controller and turn angle",
-        description="Read sweep logs (MCAP) and write, as Parquet and Markdown, the mean "
-        "cross-track error (eq. 12) and velocity error (eq. 13) with 95 %% intervals over runs, "
-        "max and p95 of |T|, arrival rate and time to goal, per controller and turn-angle bin "
-        "and per controller and scenario; print them.",
-    )
-    parser.add_argument(
-        "files",
+HELP = "tables of cross-track and velocity error per controller and turn angle"
+DESCRIPTION = (
+    "Read sweep logs (MCAP) and write, as Parquet and Markdown, the mean cross-track error "
+    "(eq. 12) and velocity error (eq. 13) with 95 %% intervals over runs, max and p95 of |T|, "
+    "arrival rate and time to goal, per controller and turn-angle bin and per controller and "
+    "scenario; print them."
+)
+FLAGS: tuple[Key, ...] = (
+    Key(
+        "sweep logs: .mcap files, shard directories of sharded sweeps, or quoted globs of "
+        "shards ('DIR/shard-*.mcap')",
+        flags=("files",),
         nargs="+",
         metavar="LOG",
-        help="sweep logs: .mcap files, shard directories of sharded sweeps, or quoted globs of "
-        "shards ('DIR/shard-*.mcap')",
-    )
-    parser.add_argument(
-        "--out",
-        default=None,
+    ),
+    Key(
+        "directory for the tables (default: next to the first log)",
+        name="out",
         metavar="DIR",
-        help="directory for the tables (default: next to the first log)",
-    )
-    parser.add_argument(
-        "--recover",
-        action="store_true",
-        help="read logs without a footer (a killed sweep, a truncated copy) up to their last "
+    ),
+    Key(
+        "read logs without a footer (a killed sweep, a truncated copy) up to their last "
         "complete chunk (always on for .partial files)",
-    )
-    parser.add_argument(
-        "--bin-width",
-        type=_common.positive_float,
-        default=analysis.BIN_WIDTH,
+        name="recover",
+        action="store_true",
+        default=False,
+    ),
+    Key(
+        f"turn-angle bin width, degrees (default {analysis.BIN_WIDTH:g})",
+        configfile.positive,
+        analysis.BIN_WIDTH,
         metavar="DEG",
-        help=f"turn-angle bin width, degrees (default {analysis.BIN_WIDTH:g})",
-    )
-    parser.set_defaults(func=run)
+        name="bin-width",
+    ),
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    configfile.add_flags(parser, FLAGS)
 
 
 def _sweep_dir(path: str) -> str | None:
@@ -142,7 +145,7 @@ def _turn_text(df: pl.DataFrame) -> str:
         "arrived [Wilson]",
         "time to goal s [95% CI]",
     ]
-    return _common.text_table(header, [list(r) for r in rows], align="lllr")
+    return text_table(header, [list(r) for r in rows], align="lllr")
 
 
 def _fmt(values: pl.Series, fmt: str = ".3g") -> list[str]:
@@ -175,7 +178,7 @@ def _turn_safety_text(df: pl.DataFrame) -> str:
         "outside s [95% CI]",
         "outside mm [95% CI]",
     ]
-    return _common.text_table(header, [list(r) for r in rows], align="lllr")
+    return text_table(header, [list(r) for r in rows], align="lllr")
 
 
 def _scenario_safety_text(df: pl.DataFrame) -> str:
@@ -204,7 +207,7 @@ def _scenario_safety_text(df: pl.DataFrame) -> str:
         "max cut",
         "max overshoot",
     ]
-    return _common.text_table(header, [list(r) for r in rows], align="lllr")
+    return text_table(header, [list(r) for r in rows], align="lllr")
 
 
 def _scenario_text(df: pl.DataFrame) -> str:
@@ -235,7 +238,7 @@ def _scenario_text(df: pl.DataFrame) -> str:
         "arrived [Wilson]",
         "time to goal s [95% CI]",
     ]
-    return _common.text_table(header, [list(r) for r in rows], align="lllr")
+    return text_table(header, [list(r) for r in rows], align="lllr")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -243,15 +246,17 @@ def run(args: argparse.Namespace) -> int:
         if shards.is_sharded(f):
             continue  # a sharded sweep: its reader names what is wrong with it
         if not os.path.exists(f):
-            raise UsageError(f"log file {f!r} does not exist")
+            raise _common.UsageError(f"log file {f!r} does not exist")
     if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise UsageError(f"--out {args.out!r} exists and is not a directory")
+        raise _common.UsageError(f"--out {args.out!r} exists and is not a directory")
     src = analysis.load(args.files, recover=args.recover)
     for note in src.recovered:
         print(note, file=sys.stderr)
     complete = src.runs.filter(pl.col("complete"))
     if complete.height == 0:
-        raise UsageError("no complete run in " + ", ".join(args.files) + " (nothing to aggregate)")
+        raise _common.UsageError(
+            "no complete run in " + ", ".join(args.files) + " (nothing to aggregate)"
+        )
     turns = analysis.turn_table(src.runs, src.legs, bin_width=args.bin_width, safety=True)
     scen = analysis.scenario_table(src.runs, safety=True)
     # the tables of before the safety metrics, and the safety columns in files of their own

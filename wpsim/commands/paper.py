@@ -17,9 +17,9 @@ import time
 import numpy as np
 import polars as pl
 
-from wpsim import defaults
-from wpsim.cli import UsageError
+from wpsim import configfile, defaults
 from wpsim.commands import _common
+from wpsim.configfile import Key
 from wpsim.paper import (
     CONTROLLERS,
     METRICS,
@@ -27,53 +27,66 @@ from wpsim.paper import (
     Reproduction,
     reproduce_table3,
 )
+from wpsim.textformat import text_table
 
 #: Time steps run by default, s.
 DEFAULT_DTS: tuple[float, ...] = (0.01, 0.005)
 #: Perturbed start headings per cell and time step, by default.
 DEFAULT_PERTURBATIONS = 8
 
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "paper",
-        help="reproduce the paper's Table III and check its conclusion",
-        description="Run the paper's four trajectories (turns of pi/4, pi/2, 3pi/4 and the "
-        "complex one) with the standard (eq. 6) and new (eq. 8) controllers and the paper's gains; "
-        "print our eq. 12 mean cross-track error (mm) and eq. 13 mean velocity error (mm/s) beside "
-        "Table III, as mean and min-max over perturbed start headings and time steps, and state "
-        "whether the paper's conclusion (new lower in both on every trajectory) holds.",
-    )
-    _common.add_settings_options(parser, dt_list=True, dt_default=DEFAULT_DTS)
-    parser.add_argument(
-        "--leg",
-        type=_common.positive_float,
-        default=defaults.TURN_LEG,
+HELP = "reproduce the paper's Table III and check its conclusion"
+DESCRIPTION = (
+    "Run the paper's four trajectories (turns of pi/4, pi/2, 3pi/4 and the complex one) with "
+    "the standard (eq. 6) and new (eq. 8) controllers and the paper's gains; print our eq. 12 "
+    "mean cross-track error (mm) and eq. 13 mean velocity error (mm/s) beside Table III, as "
+    "mean and min-max over perturbed start headings and time steps, and state whether the "
+    "paper's conclusion (new lower in both on every trajectory) holds."
+)
+_DT = Key(
+    "time steps, s, comma-separated; every run is repeated at each "
+    f"(default {','.join(f'{d:g}' for d in DEFAULT_DTS)})",
+    configfile.positive_floats,
+    DEFAULT_DTS,
+    metavar="S[,S...]",
+    name="dt",
+    group=_common.SETTINGS[0].group,
+)
+FLAGS: tuple[Key, ...] = (
+    _DT,
+    *_common.SETTINGS[1:],
+    Key(
+        f"leg length of the turn trajectories, mm (default {defaults.TURN_LEG:g})",
+        configfile.positive,
+        defaults.TURN_LEG,
         metavar="MM",
-        help=f"leg length of the turn trajectories, mm (default {defaults.TURN_LEG:g})",
-    )
-    parser.add_argument(
-        "--perturbations",
-        type=int,
-        default=DEFAULT_PERTURBATIONS,
+        name="leg",
+    ),
+    Key(
+        "perturbed start headings per cell and time step, besides the nominal start: offsets "
+        f"of +-1e-12 ... +-1e-9 rad (default {DEFAULT_PERTURBATIONS})",
+        configfile.whole,
+        DEFAULT_PERTURBATIONS,
         metavar="N",
-        help="perturbed start headings per cell and time step, besides the nominal start: "
-        f"offsets of +-1e-12 ... +-1e-9 rad (default {DEFAULT_PERTURBATIONS})",
-    )
-    out = parser.add_mutually_exclusive_group()
-    out.add_argument("--json", action="store_true", help="print one JSON object")
-    out.add_argument("--markdown", action="store_true", help="print Markdown")
-    parser.add_argument(
-        "--check",
+        name="perturbations",
+    ),
+    Key("print one JSON object", name="json", action="store_true", default=False, exclusive="to"),
+    Key("print Markdown", name="markdown", action="store_true", default=False, exclusive="to"),
+    Key(
+        "exit with status 1 if the paper's conclusion does not hold on the means",
+        name="check",
         action="store_true",
-        help="exit with status 1 if the paper's conclusion does not hold on the means",
-    )
-    parser.set_defaults(func=run)
+        default=False,
+    ),
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    configfile.add_flags(parser, FLAGS)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.perturbations < 0:
-        raise UsageError(f"--perturbations must be >= 0, got {args.perturbations}")
+        raise _common.UsageError(f"--perturbations must be >= 0, got {args.perturbations}")
     settings = _common.settings_from_args(args, dt=args.dt[0])
     began = time.perf_counter()
     rep = reproduce_table3(
@@ -224,7 +237,7 @@ def format_text(rep: Reproduction, elapsed: float) -> str:
         "",
         *_settings_lines(rep),
         "",
-        _common.text_table(header, rows, align="ll" + "rrrr" * 2 + "r"),
+        text_table(header, rows, align="ll" + "rrrr" * 2 + "r"),
         "",
         _legend(rep),
         _spread_line(rep),

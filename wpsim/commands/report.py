@@ -17,7 +17,9 @@ import argparse
 import sys
 import time
 
-from wpsim.cli import UsageError
+from wpsim import configfile
+from wpsim.commands import _common
+from wpsim.configfile import Key
 from wpsim.progress import Progress
 
 #: The report's sections, as ``wpsim report --help`` names them: the modules of
@@ -41,46 +43,41 @@ SECTION_NAMES = (
 )
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "report",
-        help="build an HTML and Markdown report from sweep and tuning logs",
-        description="Build reports/<name>/index.html and reports/<name>/README.md, with figures "
-        "as PNG and SVG, from wpsim sweep logs (wpsim sweep) and tuning logs (wpsim tune), "
-        "without simulating. Its sections, in order (one module each in "
-        "wpsim/report/sections/): " + ", ".join(SECTION_NAMES) + ". A section whose logs are not "
-        "given says which command makes them.",
-    )
-    parser.add_argument(
-        "logs",
+HELP = "build an HTML and Markdown report from sweep and tuning logs"
+DESCRIPTION = (
+    "Build reports/<name>/index.html and reports/<name>/README.md, with figures as PNG and "
+    "SVG, from wpsim sweep logs (wpsim sweep) and tuning logs (wpsim tune), without simulating. "
+    "Its sections, in order (one module each in wpsim/report/sections/): "
+    + ", ".join(SECTION_NAMES)
+    + ". A section whose logs are not given says which command makes them."
+)
+FLAGS: tuple[Key, ...] = (
+    Key(
+        "sweep logs and tuning logs (.mcap; or the .json summary wpsim tune writes beside its "
+        "log); a sweep's .partial file is read as recovered",
+        flags=("logs",),
         nargs="+",
         metavar="LOG",
-        help="sweep logs and tuning logs (.mcap; or the .json summary wpsim tune writes beside "
-        "its log); a sweep's .partial file is read as recovered",
-    )
-    parser.add_argument(
-        "--name",
-        default="paper",
-        help="report name: the folder reports/<name>/ (default paper)",
-    )
-    parser.add_argument(
-        "--out",
-        default=None,
+    ),
+    Key("report name: the folder reports/<name>/ (default paper)", default="paper", name="name"),
+    Key("write into DIR instead of reports/<name>/", name="out", metavar="DIR"),
+    Key(
+        "folder of the benchmark page (performance.json and its figures, written by python -m "
+        "bench.track page) that the performance section shows (default reports/performance)",
+        name="performance",
         metavar="DIR",
-        help="write into DIR instead of reports/<name>/",
-    )
-    parser.add_argument(
-        "--performance",
-        default=None,
-        metavar="DIR",
-        help="folder of the benchmark page (performance.json and its figures, written by "
-        "python -m bench.track page) that the performance section shows (default "
-        "reports/performance)",
-    )
-    parser.add_argument(
-        "--quiet", action="store_true", help="no progress messages (they go to a terminal only)"
-    )
-    parser.set_defaults(func=run)
+    ),
+    Key(
+        "no progress messages (they go to a terminal only)",
+        name="quiet",
+        action="store_true",
+        default=False,
+    ),
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    configfile.add_flags(parser, FLAGS)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -88,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     name = args.name
     if not name or name in (".", "..") or any(c in name for c in "/\\\0"):
-        raise UsageError(f"--name must be a plain folder name, got {name!r}")
+        raise _common.UsageError(f"--name must be a plain folder name, got {name!r}")
     progress = Progress(label="report", enabled=sys.stderr.isatty() and not args.quiet)
     began = time.perf_counter()
     try:

@@ -21,101 +21,73 @@ for the file's format.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
-from wpsim import distributed, mainjob
-from wpsim.cli import COMMANDS, UsageError, parse_error
+from wpsim import commands, configfile, distributed, mainjob
+from wpsim.commands import _common
+from wpsim.configfile import Key
+from wpsim.options import PROGRESS
 from wpsim.progress import Progress
 
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
-
-
-def _scheduler(text: str) -> str:
-    try:
-        return distributed.parse_scheduler(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _jobs(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "reproduce",
-        help="run the main job: the paper's sweeps and tunings, then the report",
-        description="Run the steps of the main job (data/main.toml): each a wpsim command, the "
-        "independent ones side by side, each one's output to data/runs/logs/<step>.log; print "
-        "the wall time of every step.",
-    )
-    parser.add_argument(
-        "file",
-        nargs="?",
+HELP = "run the main job: the paper's sweeps and tunings, then the report"
+DESCRIPTION = (
+    "Run the steps of the main job (data/main.toml): each a wpsim command, the independent ones "
+    "side by side, each one's output to data/runs/logs/<step>.log; print the wall time of every "
+    "step."
+)
+FLAGS: tuple[Key, ...] = (
+    Key(
+        f"the main-job file (default {mainjob.DEFAULT_FILE})",
         default=mainjob.DEFAULT_FILE,
+        flags=("file",),
+        nargs="?",
         metavar="MAIN.toml",
-        help=f"the main-job file (default {mainjob.DEFAULT_FILE})",
-    )
-    where = parser.add_mutually_exclusive_group()
-    where.add_argument(
-        "--jobs",
-        "--workers",
+    ),
+    Key(
+        "steps run at once, on a local Dask cluster (default: the cores of this machine, "
+        f"{distributed.cores()})",
+        lambda v: configfile.whole(v, 1),
+        flags=("--jobs", "--workers"),
         dest="jobs",
-        type=_jobs,
-        default=None,
         metavar="N",
-        help=f"steps run at once, on a local Dask cluster (default: the cores of this machine, "
-        f"{_cores()})",
-    )
-    where.add_argument(
-        "--scheduler",
-        type=_scheduler,
-        default=None,
-        metavar="ADDRESS",
-        help="run the steps on the workers of the Dask cluster whose scheduler is at ADDRESS "
+        exclusive="where",
+    ),
+    Key(
+        "run the steps on the workers of the Dask cluster whose scheduler is at ADDRESS "
         "(tcp://host:8786); they need wpsim installed and this working directory at the same "
         "path (a shared filesystem)",
-    )
-    parser.add_argument(
-        "--only",
-        default=None,
+        distributed.parse_scheduler,
+        name="scheduler",
+        metavar="ADDRESS",
+        exclusive="where",
+    ),
+    Key(
+        "run only these steps (the others are taken as done), e.g. --only report",
+        name="only",
         metavar="STEP[,STEP...]",
-        help="run only these steps (the others are taken as done), e.g. --only report",
-    )
-    parser.add_argument(
-        "--dry-run",
+    ),
+    Key(
+        "print the steps' commands in file order and run nothing",
+        name="dry-run",
         action="store_true",
-        help="print the steps' commands in file order and run nothing",
-    )
-    parser.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: only on a terminal)",
-    )
-    parser.set_defaults(func=run)
+        default=False,
+    ),
+    PROGRESS,
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    configfile.add_flags(parser, FLAGS)
 
 
 def load(file: str) -> mainjob.MainJob:
     """The main job of ``file``, every step's arguments parsed by the real ``wpsim`` parser.
     Raises ValueError/UsageError (exit status 2) naming the file and the step."""
-    job = mainjob.MainJob.from_toml(file, commands=COMMANDS)
+    job = mainjob.MainJob.from_toml(file, commands=commands.COMMANDS)
     for step in job.steps:
-        error = parse_error([*step.args, *step.inputs])
+        error = commands.parse_error([*step.args, *step.inputs])
         if error is not None:
-            raise UsageError(f"{file}: step {step.name!r}: {error}")
+            raise _common.UsageError(f"{file}: step {step.name!r}: {error}")
     return job
 
 
@@ -125,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     if args.only is not None:
         only = [name.strip() for name in args.only.split(",") if name.strip()]
         if not only:
-            raise UsageError("--only: give one or more step names")
+            raise _common.UsageError("--only: give one or more step names")
     steps = job.select(only)  # ValueError naming an unknown step
     if args.dry_run:
         for step in steps:
@@ -135,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     progress = Progress(0, enabled=args.progress, label="reproduce", unit="steps")
     engine = distributed.Engine(scheduler=args.scheduler)
-    jobs = None if args.scheduler else args.jobs or _cores()
+    jobs = None if args.scheduler else args.jobs or distributed.cores()
     python = None if args.scheduler else sys.executable  # on a cluster: each worker's own
     try:
         result = mainjob.run(

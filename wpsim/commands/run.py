@@ -36,48 +36,151 @@ import dataclasses
 import functools
 import json
 import math
+import os
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
-from wpsim import defaults
-from wpsim.cli import UsageError
+import numpy as np
+
+from wpsim import configfile, defaults, paths
+from wpsim._types import F64
 from wpsim.commands import _common
-from wpsim.kernel.safety import DEFAULT_CORRIDOR
+from wpsim.configfile import Key
+from wpsim.controllers import BUILTIN, Controller, get
+from wpsim.errors import Pose
 from wpsim.metrics import METRIC_COLUMNS
+from wpsim.options import CORRIDOR, ROBOT, SPEC_KEYS, in_group
 from wpsim.paths import Polyline
 from wpsim.realism import PARAMETERS, PRESETS, Parameter, Realism, model, parse_value
+from wpsim.robot import PRESETS as ROBOTS
 from wpsim.sim import SimResult, SimSettings, simulate
+from wpsim.sweep import random_spec
+from wpsim.textformat import text_table
 
+HELP = "simulate one scenario and print its metrics"
+DESCRIPTION = (
+    "Simulate one robot on one path (a built-in scenario or a CSV file of waypoints) and print "
+    "its metrics with units: eq. 12 mean cross-track error (mm), eq. 13 mean velocity error "
+    "(mm/s), max and RMS cross-track error (mm), time to goal (s), …"
+)
+#: Built-in scenarios of ``--scenario``.
+SCENARIOS: tuple[str, ...] = ("turn", "complex", "random")
+#: Default turn of ``--scenario turn``: the paper's tuning trajectory (3π/4), degrees.
+DEFAULT_TURN_DEG = 135.0
 #: The noise seed's flag (not a parameter of the model's physics, so not in PARAMETERS).
 NOISE_SEED = Parameter("noise_seed", "", "seed of the run's noise (with the run's id), >= 0")
 
-
-def add_realism_options(parser: argparse.ArgumentParser) -> None:
-    """Add ``--robot-model`` and one flag per :data:`wpsim.realism.PARAMETERS` (and
-    ``--noise-seed``), each default None: the preset's value."""
-    group = parser.add_argument_group(
-        "robot model", "actuators, sensing, estimation and timing (wpsim.realism; docs/realism.md)"
-    )
-    group.add_argument(
-        "--robot-model",
-        choices=sorted(PRESETS),
+_PATH = "path (one of --scenario, --waypoints)"
+_MODEL = (
+    "robot model",
+    "actuators, sensing, estimation and timing (wpsim.realism; docs/realism.md)",
+)
+_PEERS = ", ".join(n for n in BUILTIN if n not in ("standard", "new"))
+#: The flags of ``wpsim run``: the path (each None unless given: an option given for the wrong
+#: scenario is an error), the controller, the settings, the robot and its model, the output.
+FLAGS: tuple[Key, ...] = (
+    Key(
+        "built-in path (default turn): 'turn' (leg, turn, leg), 'complex' (the Fig. 7-like "
+        "trajectory), 'random' (a seeded random polyline)",
+        choices=SCENARIOS,
+        name="scenario",
+        group=_PATH,
+        exclusive="path",
+    ),
+    Key(
+        "CSV file with the header 'x,y', one waypoint per line, mm",
+        name="waypoints",
+        metavar="FILE",
+        group=_PATH,
+        exclusive="path",
+    ),
+    Key(
+        f"turn scenario: turn angle, degrees in [0, 180) (default {DEFAULT_TURN_DEG:g})",
+        configfile.finite,
+        name="turn-deg",
+        metavar="DEG",
+        group=_PATH,
+    ),
+    Key(
+        f"turn scenario: length of each leg, mm (default {defaults.TURN_LEG:g})",
+        configfile.positive,
+        name="leg",
+        metavar="MM",
+        group=_PATH,
+    ),
+    Key(
+        "random scenario: seed of the generator (default 0)",
+        configfile.whole,
+        name="seed",
+        group=_PATH,
+    ),
+    *in_group(SPEC_KEYS, _PATH),
+    Key(
+        f"control law: 'standard' (eq. 6), 'new' (eq. 8), a peer controller ({_PEERS}), an "
+        "entry point of the group 'wpsim.controllers', or an import path "
+        "'package.module:Class' (default new)",
+        default="new",
+        name="controller",
+        metavar="NAME",
+        group="controller",
+    ),
+    Key(
+        "comma-separated gains in the controller's order (standard: k1 1/s, k2 1/mm^2, k3 "
+        "1/mm; new: k1 1/mm^2, k2 1/mm); default: the paper's point A (standard "
+        "0.03,7.13,7.02; new 1.51,45.84); other controllers: their documented defaults (see "
+        "`wpsim.controllers`)",
+        configfile.floats,
+        name="gains",
+        metavar="G1,G2,...",
+        group="controller",
+    ),
+    *_common.SETTINGS,
+    ROBOT,
+    Key(
+        "start pose: x mm, y mm, heading rad (default: on the first waypoint, facing the "
+        "second); write --start=-20,5,0 when x is negative",
+        lambda v: configfile.floats(v, 3),
+        name="start",
+        metavar="X,Y,HEADING",
+    ),
+    Key(
+        "preset (default ideal: the paper's model; realistic: an e-puck-like robot)",
         default="ideal",
-        help="preset (default ideal: the paper's model; realistic: an e-puck-like robot)",
-    )
-    for p in (*PARAMETERS, NOISE_SEED):
-        unit = f", {p.unit}" if p.unit and p.unit != "1" else ""
-        group.add_argument(
-            p.flag,
+        choices=sorted(PRESETS),
+        name="robot-model",
+        group=_MODEL,
+    ),
+    *(
+        Key(
+            p.help + (f", {p.unit}" if p.unit and p.unit != "1" else "") + " (default: the "
+            "preset's)",
+            functools.partial(parse_value, p.name),
+            flags=(p.flag,),
             dest=f"rm_{p.name}",
-            type=_common.arg_type(functools.partial(parse_value, p.name), p.name),
-            default=None,
             metavar="VALUE",
-            help=f"{p.help}{unit} (default: the preset's)",
+            group=_MODEL,
         )
+        for p in (*PARAMETERS, NOISE_SEED)
+    ),
+    dataclasses.replace(
+        CORRIDOR,
+        help="half-width of the corridor around the path of the safety metrics "
+        "(time_outside_corridor, distance_outside_corridor), mm "
+        f"(default {CORRIDOR.default:g})",
+    ),
+    Key(
+        "print one JSON object instead of a table", name="json", action="store_true", default=False
+    ),
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    configfile.add_flags(parser, FLAGS)
 
 
 def realism_from_args(args: argparse.Namespace, dt: float) -> Realism:
-    """The :class:`Realism` of the flags of :func:`add_realism_options`, checked against the
+    """The :class:`Realism` of the robot-model flags (``--robot-model`` and one per parameter),
+    checked against the
     time step ``dt`` (s). Raises UsageError (one line) for a bad combination."""
     overrides = {
         p.name: getattr(args, f"rm_{p.name}")
@@ -88,7 +191,7 @@ def realism_from_args(args: argparse.Namespace, dt: float) -> Realism:
         realism = model(args.robot_model, **overrides)
         realism.timing(dt)
     except ValueError as exc:
-        raise UsageError(f"robot model: {exc}") from None
+        raise _common.UsageError(f"robot model: {exc}") from None
     return realism
 
 
@@ -100,32 +203,74 @@ def realism_record(realism: Realism) -> dict[str, object]:
     return out
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "run",
-        help="simulate one scenario and print its metrics",
-        description="Simulate one robot on one path (a built-in scenario or a CSV file of "
-        "waypoints) and print its metrics with units: eq. 12 mean cross-track error (mm), eq. 13 "
-        "mean velocity error (mm/s), max and RMS cross-track error (mm), time to goal (s), …",
-    )
-    _common.add_path_options(parser)
-    _common.add_controller_options(parser)
-    _common.add_settings_options(parser)
-    _common.add_robot_option(parser)
-    _common.add_start_option(parser)
-    add_realism_options(parser)
-    parser.add_argument(
-        "--corridor",
-        type=_common.corridor_width,
-        default=DEFAULT_CORRIDOR,
-        metavar="W",
-        help="half-width of the corridor around the path of the safety metrics "
-        f"(time_outside_corridor, distance_outside_corridor), mm (default {DEFAULT_CORRIDOR:g})",
-    )
-    parser.add_argument(
-        "--json", action="store_true", help="print one JSON object instead of a table"
-    )
-    parser.set_defaults(func=run)
+_TURN_FLAGS = {"turn_deg": "--turn-deg", "leg": "--leg"}
+_RANDOM_FLAGS = {
+    "seed": "--seed",
+    "spec": "--spec",
+    "n_waypoints": "--n-waypoints",
+    "segment_length": "--segment-length",
+    "turn_range": "--turn-range",
+}
+
+
+def _reject(args: argparse.Namespace, flags: dict[str, str], owner: str, chosen: str) -> None:
+    """UsageError if any of ``flags`` (dest -> flag), which belong to ``owner``, was given."""
+    given = [flag for dest, flag in flags.items() if getattr(args, dest) is not None]
+    if given:
+        verb = "applies" if len(given) == 1 else "apply"
+        raise _common.UsageError(f"{', '.join(given)} {verb} only to {owner}, not to {chosen}")
+
+
+def path_from_args(args: argparse.Namespace) -> Polyline:
+    """The polyline of ``--scenario`` / ``--waypoints``, validated (raises before simulating)."""
+    turn, rand = "--scenario turn", "--scenario random"
+    if args.waypoints is not None:
+        _reject(args, _TURN_FLAGS, turn, "--waypoints")
+        _reject(args, _RANDOM_FLAGS, rand, "--waypoints")
+        file = args.waypoints
+        if not os.path.exists(file):
+            raise _common.UsageError(f"--waypoints: file {file!r} does not exist")
+        if os.path.isdir(file):
+            raise _common.UsageError(f"--waypoints: {file!r} is a directory, expected a CSV file")
+        return paths.read_waypoints_csv(file)
+    scenario = args.scenario or "turn"
+    chosen = f"--scenario {scenario}"
+    if scenario != "turn":
+        _reject(args, _TURN_FLAGS, turn, chosen)
+    if scenario != "random":
+        _reject(args, _RANDOM_FLAGS, rand, chosen)
+    if scenario == "turn":
+        turn_deg = DEFAULT_TURN_DEG if args.turn_deg is None else args.turn_deg
+        leg = defaults.TURN_LEG if args.leg is None else args.leg
+        return paths.turn(turn_deg, leg=leg)
+    if scenario == "complex":
+        return paths.complex_trajectory()
+    seed = 0 if args.seed is None else args.seed
+    spec, _ = random_spec(args.spec, args.n_waypoints, args.segment_length, args.turn_range)
+    (poly,) = paths.random_polylines(1, np.random.default_rng(seed), spec)
+    return Polyline(poly.waypoints, name=f"random-seed{seed}")
+
+
+def parse_gains(values: Sequence[float] | None, controller: Controller) -> F64:
+    """(K,) gains for ``controller``: ``values`` checked against its gain names, or its
+    defaults when ``values`` is None. Raises UsageError naming the gains on a wrong count."""
+    names = tuple(controller.gain_names)
+    if values is None:
+        return np.array(controller.default_gains, dtype=np.float64)
+    if len(values) != len(names):
+        raise _common.UsageError(
+            f"--gains: controller {controller.name!r} takes {len(names)} gains "
+            f"({', '.join(names)}), got {len(values)}"
+        )
+    return np.array(values, dtype=np.float64)
+
+
+def start_from_args(args: argparse.Namespace) -> Pose | None:
+    """A one-robot :class:`Pose` from ``--start``, or None for the default start."""
+    if args.start is None:
+        return None
+    x, y, heading = args.start
+    return Pose(np.array([x]), np.array([y]), np.array([heading]))
 
 
 def _compiled_law(controller: object) -> object | None:
@@ -155,14 +300,15 @@ def _format_value(value: object) -> str:
 
 def run(args: argparse.Namespace) -> int:
     # Everything the user gave is checked here, before the simulation.
-    path = _common.path_from_args(args)
-    controller, gains = _common.controller_from_args(args)
+    path = path_from_args(args)
+    controller = get(args.controller)
+    gains = parse_gains(args.gains, controller)
     settings = dataclasses.replace(_common.settings_from_args(args), corridor=args.corridor)
-    robot = _common.robot_from_args(args)
-    start = _common.start_from_args(args)
+    robot = ROBOTS[args.robot]
+    start = start_from_args(args)
     realism = realism_from_args(args, settings.dt)
     if not realism.is_ideal and _compiled_law(controller) is None:
-        raise UsageError(
+        raise _common.UsageError(
             f"--robot-model {realism.label}: controller {controller.name!r} has no compiled law "
             "(only the ideal model runs batched controllers)"
         )
@@ -205,7 +351,7 @@ def run(args: argparse.Namespace) -> int:
             f"start pose x {start.x[0]:g} mm, y {start.y[0]:g} mm, heading {start.heading[0]:g} rad"
         )
     rows = [[name, _format_value(metrics[name]), METRIC_COLUMNS[name][1]] for name in metrics]
-    table = _common.text_table(["metric", "value", "unit"], rows, align="lrl")
+    table = text_table(["metric", "value", "unit"], rows, align="lrl")
     outcome = (
         f"arrived after {metrics['time_to_goal']:.6g} s"
         if metrics["arrived"]

@@ -54,56 +54,45 @@ import dataclasses
 import json
 import sys
 
-from wpsim.cli import UsageError
+from wpsim import configfile
 from wpsim.commands import _common
+from wpsim.configfile import Key
+from wpsim.options import PROGRESS, in_group
 from wpsim.progress import Progress
-from wpsim.realism import PRESETS as REALISM_PRESETS
+from wpsim.textformat import text_table
 from wpsim.tune.compare import (
     DEFAULT_SEEDS,
     DEFAULT_VARIANTS,
     compare_algorithms,
     parse_variants,
 )
-from wpsim.tune.config import (
-    DEFAULT_N_PATHS,
-    DEFAULT_OUT,
-    DEFAULT_PARTICLES,
-    DEFAULT_TURN_DEG,
-    DEFAULT_VALIDATION_REPLICATES,
-    SCENARIOS,
-    TUNE_TIME_FACTOR,
-    TUNING_PRESETS,
-    TuneConfig,
-    TuneKeys,
-    parse_bounds,
-)
-from wpsim.tune.mopso import ALGORITHM_LABELS, ALGORITHMS, DEFAULT_ALGORITHM
+from wpsim.tune.config import DEFAULT_PARTICLES, TUNE_TIME_FACTOR, TuneConfig, TuneKeys
+from wpsim.tune.mopso import ALGORITHM_LABELS, DEFAULT_ALGORITHM
 from wpsim.tune.run import TuneResult, compare_fronts, remeasure_front, seed_spread, tune
-from wpsim.tune.select import NORMALISATIONS
 
 #: Controllers tuned by ``--compare``, in the order of the comparison.
 COMPARE: tuple[str, str] = ("new", "standard")
 
-_bounds = _common.arg_type(parse_bounds, "bounds")
+HELP = "tune a controller's gains (a multi-objective swarm, SMPSO by default, on eq. 12 and eq. 13)"
+DESCRIPTION = (
+    "Tune a controller's gains with a multi-objective particle swarm (by default "
+    f"{ALGORITHM_LABELS[DEFAULT_ALGORITHM]} with {DEFAULT_PARTICLES} particles; --preset paper: "
+    f"{ALGORITHM_LABELS['mopso']} with 100, the paper's optimiser), minimising eq. 12 (mean "
+    "cross-track error, mm) and eq. 13 (mean velocity error, mm/s), by default on the paper's "
+    "3pi/4 turn within the controller's gain bounds (Table I). Prints the Pareto front and "
+    "point A (least mean square of the objectives, min-max normalised over the front), and "
+    "writes a JSON summary and an MCAP log of every evaluation. A tuning file (TOML) uses the "
+    "flag names as keys; flags override it."
+)
+EPILOG = (
+    f"t_max defaults to {TUNE_TIME_FACTOR:g} x the longest training path / v_r (50 s on the "
+    "3pi/4 turn): a slower run has eq. 13 >= v_r (1 - distance travelled / (2 x length))."
+)
 
 
-def _int_at_least(minimum: int):
-    def convert(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-        return value
-
-    convert.__name__ = "int"
-    return convert
-
-
-def _seed_list(text: str) -> tuple[int, ...]:
-    """argparse ``type=``: comma-separated seeds >= 0, or a range ``A-B`` (inclusive)."""
-    text = text.strip()
+def _seed_list(value: object) -> tuple[int, ...]:
+    """Comma-separated seeds >= 0, or a range ``A-B`` (inclusive)."""
+    text = str(value).strip()
     try:
         if "-" in text and "," not in text:
             a, b = (int(x) for x in text.split("-"))
@@ -111,326 +100,97 @@ def _seed_list(text: str) -> tuple[int, ...]:
         else:
             seeds = tuple(int(x) for x in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected seeds like 0,1,2 or 0-4, got {text!r}"
-        ) from None
+        raise ValueError(f"expected seeds like 0,1,2 or 0-4, got {text!r}") from None
     if not seeds or min(seeds) < 0:
-        raise argparse.ArgumentTypeError(f"expected seeds >= 0, got {text!r}")
+        raise ValueError(f"expected seeds >= 0, got {text!r}")
     return seeds
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "tune",
-        help="tune a controller's gains (a multi-objective swarm, SMPSO by default, on eq. 12 "
-        "and eq. 13)",
-        description="Tune a controller's gains with a multi-objective particle swarm (by "
-        f"default {ALGORITHM_LABELS[DEFAULT_ALGORITHM]} with {DEFAULT_PARTICLES} particles; "
-        f"--preset paper: {ALGORITHM_LABELS['mopso']} with 100, the paper's optimiser), "
-        "minimising eq. 12 (mean cross-track error, mm) and eq. 13 (mean velocity error, mm/s), "
-        "by default on the paper's 3pi/4 turn within the controller's gain bounds (Table I). "
-        "Prints the Pareto front and point A (least mean square of the objectives, min-max "
-        "normalised over the front), and writes a JSON summary and an MCAP log of every "
-        "evaluation. A tuning file (TOML) uses the flag names as keys; flags override it.",
-    )
-    parser.add_argument(
-        "config",
-        nargs="?",
-        default=None,
-        metavar="TUNE.toml",
-        help="tuning file; its keys are the flags below (without --), but for --compare, "
-        "--compare-algorithms, --seeds, --json, --rows, --no-log and --progress",
-    )
-    what = parser.add_argument_group("what to tune")
-    what.add_argument(
-        "--controller",
-        default=None,
-        metavar="NAME",
-        help="control law: 'standard' (eq. 6), 'new' (eq. 8), another built-in or an import "
-        "path 'package.module:Class' (default new)",
-    )
-    what.add_argument(
-        "--compare",
-        action="store_true",
-        help="tune both paper controllers (new, standard) and compare their fronts as Fig. 5 "
-        "does: hypervolume in a common normalisation and distance to the origin",
-    )
-    what.add_argument(
-        "--bounds",
-        type=_bounds,
-        default=None,
-        metavar="LO:HI,...",
-        help="gain ranges, one LO:HI per gain in the controller's order (default: the "
-        "controller's gain_bounds; 0:50 each for the paper's laws, Table I)",
-    )
-    _add_optimiser_options(parser.add_argument_group("optimiser"))
-    _add_path_options(parser)
-    _common.add_settings_options(
-        parser, unset=True, t_max_default=f"{TUNE_TIME_FACTOR:g} x the longest path / v_r"
-    )
-    parser.add_argument(
-        "--corridor",
-        type=_common.corridor_width,
-        default=None,
-        metavar="W",
-        help="half-width of the safety metrics' corridor around the path, mm (default 20)",
-    )
-    _common.add_robot_option(parser, unset=True)
-    _add_output_options(parser.add_argument_group("output"))
-    _common.add_engine_options(
-        parser, "swarm's evaluations (split over the workers each iteration)"
-    )
-    parser.set_defaults(func=run)
-    parser.epilog = (
-        f"t_max defaults to {TUNE_TIME_FACTOR:g} x the longest training path / v_r (50 s on the "
-        "3pi/4 turn): a slower run has eq. 13 >= v_r (1 - distance travelled / (2 x length))."
-    )
-
-
-def _variants(text: str) -> str:
-    """argparse ``type=``: checks the list; the variants are built once --particles is known."""
-    try:
-        parse_variants(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+def _variants(value: object) -> str:
+    """The list of ``--compare-algorithms``, checked; built once --particles is known."""
+    parse_variants(str(value))
+    return str(value)
 
 
 _DEFAULT_VARIANTS = ",".join(f"{v.algorithm}:{v.particles}" for v in DEFAULT_VARIANTS)
+_FILE = Key(
+    "tuning file; its keys are the flags below (without --), but for --compare, "
+    "--compare-algorithms, --seeds, --json, --rows, --no-log and --progress",
+    flags=("config",),
+    nargs="?",
+    metavar="TUNE.toml",
+    file=False,
+)
+#: The flags that are not keys of a tuning file, after the key they follow in ``--help``.
+_FLAGS_ONLY = {
+    "controller": (
+        Key(
+            "tune both paper controllers (new, standard) and compare their fronts as Fig. 5 "
+            "does: hypervolume in a common normalisation and distance to the origin",
+            name="compare",
+            dest="compare",
+            action="store_true",
+            group="what to tune",
+        ),
+    ),
+    "seed": (
+        Key(
+            "run once per seed (e.g. 0,1,2 or 0-4) and report the spread of point A",
+            _seed_list,
+            name="seeds",
+            dest="seeds",
+            metavar="LIST",
+            group="optimiser",
+            exclusive="seed",
+        ),
+    ),
+    "algorithm": (
+        Key(
+            "tune once per algorithm (ALGO[:PARTICLES], comma-separated; default "
+            f"{_DEFAULT_VARIANTS}) and seed (--seeds, default "
+            f"{DEFAULT_SEEDS[0]}-{DEFAULT_SEEDS[-1]}) at equal evaluations, re-measure each "
+            "front and compare them by hypervolume; writes <out>/compare-algorithms.json",
+            _variants,
+            name="compare-algorithms",
+            dest="compare_algorithms",
+            metavar="ALGO[:P],...",
+            nargs="?",
+            const=_DEFAULT_VARIANTS,
+            group="optimiser",
+        ),
+    ),
+    "out": (
+        Key("write no files", name="no-log", dest="no_log", action="store_true", group="output"),
+        Key(
+            "print JSON instead of text",
+            name="json",
+            dest="json",
+            action="store_true",
+            group="output",
+        ),
+        Key(
+            "print at most N rows of each front, spread evenly, plus A (default: all)",
+            lambda v: configfile.whole(v, 2),
+            name="rows",
+            dest="rows",
+            metavar="N",
+            group="output",
+        ),
+        *in_group((PROGRESS,), "output"),
+    ),
+}
 
 
-def _add_optimiser_options(opt: argparse._ArgumentGroup) -> None:
-    """The "optimiser" group: the swarm, how each candidate is scored, then --allow-large."""
-    _add_swarm_options(opt)
-    _add_scoring_options(opt)
-    opt.add_argument(
-        "--allow-large",
-        action="store_true",
-        default=None,
-        help="start even if the estimated cost (robot-steps, memory) passes the limits of "
-        "this machine (wpsim.budget)",
-    )
-
-
-def _add_swarm_options(opt: argparse._ArgumentGroup) -> None:
-    """--preset, the budget, the seeds, the swarm's size and algorithm, --compare-algorithms."""
-    opt.add_argument(
-        "--preset",
-        choices=sorted(TUNING_PRESETS),
-        default=None,
-        help="named optimiser settings, laid under the flags and keys given: 'paper' = "
-        "--algorithm mopso --particles 100 --archive 100 --evaluations 5000 (the paper's "
-        "optimiser, Coello Coello et al. 2004, 50 iterations of 100); 'default' = what runs "
-        f"without one (--algorithm {DEFAULT_ALGORITHM} --particles {DEFAULT_PARTICLES})",
-    )
-    opt.add_argument(
-        "--evaluations",
-        type=int,
-        default=None,
-        metavar="N",
-        help="objective evaluations (gain vectors tried; default 5000, as the paper)",
-    )
-    seeds = opt.add_mutually_exclusive_group()
-    seeds.add_argument("--seed", type=int, default=None, help="optimiser seed (default 0)")
-    seeds.add_argument(
-        "--seeds",
-        type=_seed_list,
-        default=None,
-        metavar="LIST",
-        help="run once per seed (e.g. 0,1,2 or 0-4) and report the spread of point A",
-    )
-    opt.add_argument(
-        "--particles",
-        type=_int_at_least(1),
-        default=None,
-        metavar="P",
-        help=f"swarm size, evaluations per iteration (default {DEFAULT_PARTICLES}; the paper's "
-        "MOPSO setting: 100)",
-    )
-    opt.add_argument(
-        "--archive",
-        type=_int_at_least(1),
-        default=None,
-        metavar="N",
-        help="capacity of the front (default 100)",
-    )
-    opt.add_argument(
-        "--algorithm",
-        choices=sorted(ALGORITHMS),
-        default=None,
-        help="optimiser: "
-        + "; ".join(f"{k} = {v}" for k, v in ALGORITHM_LABELS.items())
-        + f" (default {DEFAULT_ALGORITHM})",
-    )
-    opt.add_argument(
-        "--compare-algorithms",
-        nargs="?",
-        const=_DEFAULT_VARIANTS,
-        default=None,
-        type=_variants,
-        metavar="ALGO[:P],...",
-        help="tune once per algorithm (ALGO[:PARTICLES], comma-separated; default "
-        f"{_DEFAULT_VARIANTS}) and seed (--seeds, default "
-        f"{DEFAULT_SEEDS[0]}-{DEFAULT_SEEDS[-1]}) at equal evaluations, re-measure each front "
-        "and compare them by hypervolume; writes <out>/compare-algorithms.json",
-    )
-
-
-def _add_scoring_options(opt: argparse._ArgumentGroup) -> None:
-    """What each candidate is run on (start headings, robot model, noise) and how A is chosen."""
-    opt.add_argument(
-        "--replicates",
-        type=_int_at_least(1),
-        default=None,
-        metavar="R",
-        help="start headings per evaluation (offsets 0, +-1e-9, +-2e-9 ... rad), averaged to "
-        "take the chattering noise out of eq. 12/13 (default 1)",
-    )
-    opt.add_argument(
-        "--robot-model",
-        choices=sorted(REALISM_PRESETS),
-        default=None,
-        help="robot model the gains are tuned (and A re-measured) under (wpsim.realism; "
-        "default ideal, the paper's): realistic adds actuator limits, control period, latency "
-        "and odometry with noise",
-    )
-    opt.add_argument(
-        "--noise-replicates",
-        type=_int_at_least(1),
-        default=None,
-        metavar="M",
-        help="runs per training path and start heading with different noise, averaged in "
-        "every evaluation (noise id (q*R + r)*M + m: the same for every candidate; default 1; "
-        "needs a robot model with noise)",
-    )
-    opt.add_argument(
-        "--noise-seed",
-        type=_int_at_least(0),
-        default=None,
-        metavar="S",
-        help="seed of the robot model's noise (default 0)",
-    )
-    opt.add_argument(
-        "--validation-replicates",
-        type=_int_at_least(1),
-        default=None,
-        metavar="R",
-        help="start headings used to re-measure point A and the default gains "
-        f"(default {DEFAULT_VALIDATION_REPLICATES})",
-    )
-    opt.add_argument(
-        "--allow-timeouts",
-        action="store_true",
-        default=None,
-        help="score runs that do not reach the goal by t_max too (default: such gains are "
-        "infeasible, NaN)",
-    )
-    opt.add_argument(
-        "--normalisation",
-        choices=NORMALISATIONS,
-        default=None,
-        help="how point A is chosen: least mean square of the objectives min-max normalised "
-        "over the front (default minmax), or of the raw values (none)",
-    )
-
-
-def _add_output_options(out: argparse._ArgumentGroup) -> None:
-    out.add_argument(
-        "--out",
-        default=None,
-        metavar="DIR",
-        help=f"directory of the JSON summary and MCAP log (default {DEFAULT_OUT})",
-    )
-    out.add_argument("--no-log", action="store_true", help="write no files")
-    out.add_argument("--json", action="store_true", help="print JSON instead of text")
-    out.add_argument(
-        "--rows",
-        type=_int_at_least(2),
-        default=None,
-        metavar="N",
-        help="print at most N rows of each front, spread evenly, plus A (default: all)",
-    )
-    out.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: only on a terminal)",
-    )
-
-
-def _add_path_options(parser: argparse.ArgumentParser) -> None:
-    group = parser.add_argument_group(
-        "training and test paths (one of --scenario, --sweep, --waypoints; default the 3pi/4 turn)"
-    )
-    which = group.add_mutually_exclusive_group()
-    which.add_argument(
-        "--scenario",
-        choices=SCENARIOS,
-        default=None,
-        help="training set: 'turn' (leg, turn, leg), 'complex' (the Fig. 7-like trajectory), "
-        "'random' (--n-paths seeded random polylines), 'paper' (the four trajectories of "
-        "Table III)",
-    )
-    which.add_argument(
-        "--sweep",
-        default=None,
-        metavar="SWEEP.toml",
-        help="train on the paths of a sweep file (its scenarios, seeds, spec, leg, waypoints; "
-        "see wpsim sweep and data/sweeps/); its controllers, gains and settings are not used",
-    )
-    which.add_argument(
-        "--waypoints",
-        default=None,
-        metavar="FILE",
-        help="train on a CSV file with the header 'x,y', mm",
-    )
-    group.add_argument(
-        "--turn-deg",
-        type=_common.finite_float,
-        default=None,
-        metavar="DEG",
-        help=f"turn scenario: turn angle, degrees (default {DEFAULT_TURN_DEG:g})",
-    )
-    group.add_argument(
-        "--leg",
-        type=_common.positive_float,
-        default=None,
-        metavar="MM",
-        help="turn scenario: leg length, mm (default 500)",
-    )
-    group.add_argument(
-        "--n-paths",
-        type=_int_at_least(1),
-        default=None,
-        metavar="Q",
-        help="random scenario: training polylines, each run by every evaluation "
-        f"(default {DEFAULT_N_PATHS})",
-    )
-    group.add_argument(
-        "--test-paths",
-        type=_int_at_least(1),
-        default=None,
-        metavar="N",
-        help="held-out random polylines (from --spec) on which point A is measured after tuning",
-    )
-    group.add_argument(
-        "--path-seed",
-        type=int,
-        default=None,
-        metavar="S",
-        help="seed of the random polylines, training then test (default 0)",
-    )
-    _common.add_random_spec_options(group)
-
-
-def keys_from_args(args: argparse.Namespace) -> TuneKeys:
-    """The flags given (not None) as :class:`TuneKeys` (the flags' dests are its fields)."""
-    return TuneKeys(**{f.name: getattr(args, f.name) for f in dataclasses.fields(TuneKeys)})
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``wpsim tune``: the keys of :class:`TuneKeys` and the flags that repeat
+    the tuning or shape the output; every default is None (given or not is what counts)."""
+    flags = configfile.inserted(TuneKeys.flags(), _FLAGS_ONLY)
+    configfile.add_flags(parser, (_FILE, *flags), given=True)
 
 
 def configs_from_args(args: argparse.Namespace) -> list[TuneConfig]:
     """One :class:`TuneConfig` per (controller, seed) asked for, each fully checked."""
-    flags = keys_from_args(args)
+    flags = TuneKeys.from_args(args)
     keys = flags if args.config is None else TuneKeys.from_toml(args.config).merged(flags)
     if args.compare and keys.controller is not None:
         where = (
@@ -438,11 +198,13 @@ def configs_from_args(args: argparse.Namespace) -> list[TuneConfig]:
             if flags.controller is not None
             else f"drop the key controller of {args.config}"
         )
-        raise UsageError(f"--compare tunes the controllers new and standard; {where}")
+        raise _common.UsageError(f"--compare tunes the controllers new and standard; {where}")
     if args.compare and keys.bounds is not None:
-        raise UsageError("--bounds does not apply to --compare (the controllers differ in gains)")
+        raise _common.UsageError(
+            "--bounds does not apply to --compare (the controllers differ in gains)"
+        )
     if args.compare_algorithms is not None and flags.algorithm is not None:
-        raise UsageError(
+        raise _common.UsageError(
             "--algorithm does not apply to --compare-algorithms, which names the algorithms"
         )
     base = keys.config()
@@ -455,7 +217,7 @@ def configs_from_args(args: argparse.Namespace) -> list[TuneConfig]:
             try:
                 config.resolve()
             except ValueError as exc:
-                raise UsageError(_flag_message(str(exc), flags, args.config)) from None
+                raise _common.UsageError(_flag_message(str(exc), flags, args.config)) from None
             configs.append(config)
     return configs
 
@@ -568,7 +330,7 @@ def _spread_text(name: str, spread: dict) -> str:
                 ]
             )
     hv = spread["hypervolume"]
-    table = _common.text_table(
+    table = text_table(
         ["point A of " + name, "per seed", "min", "max", "mean", "sd"], rows, align="llrrrr"
     )
     return (
@@ -592,7 +354,9 @@ def _run_comparison(args: argparse.Namespace, configs: list[TuneConfig]) -> int:
             base, variants, seeds, controllers=controllers, progress=progress
         )
     except ValueError as exc:
-        raise UsageError(_flag_message(str(exc), keys_from_args(args), args.config)) from None
+        raise _common.UsageError(
+            _flag_message(str(exc), TuneKeys.from_args(args), args.config)
+        ) from None
     path = None if args.no_log else comparison.write(base.out)
     if args.json:
         record = {**comparison.to_dict(), "table": comparison.table()}

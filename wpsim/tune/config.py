@@ -1,18 +1,8 @@
 """A tuning's configuration: :class:`TuneConfig`, and the tuning file that describes one.
 
-A tuning file is TOML whose keys are the long flags of ``wpsim tune`` without the dashes
-(:meth:`TuneKeys.keys`): ``controller``, ``bounds`` (``"0:50,0:50"`` or ``[[0, 50], [0, 50]]``),
-``preset`` (:data:`TUNING_PRESETS`), ``evaluations``, ``seed``, ``particles``, ``archive``,
-``algorithm``, ``replicates``,
-``validation-replicates``, ``allow-timeouts``, ``normalisation``; the training and test paths
-(at most one of ``scenario``, ``sweep``, ``waypoints``; ``turn-deg``, ``leg``, ``n-paths``,
-``test-paths``, ``path-seed``, ``spec``, ``n-waypoints``, ``segment-length``, ``turn-range``);
-the simulation settings ``dt``, ``tolerance``, ``t-max``, ``integrator``, ``corridor`` (the
-safety metrics' corridor half-width, mm), ``robot``; the robot model ``robot-model`` (``ideal``
-or ``realistic``, :mod:`wpsim.realism`), ``noise-replicates`` (runs per training path with
-different noise, averaged in every evaluation) and ``noise-seed``; ``out`` (the output
-directory) and ``allow-large``; where it runs, ``workers`` or ``scheduler``
-(:mod:`wpsim.distributed`). File names are relative to the working directory. A file
+A tuning file is TOML whose keys are the long flags of ``wpsim tune`` without the dashes: the
+fields of :class:`TuneKeys`, each declared once with its type, default and help text
+(``wpsim tune --help`` lists them). File names are relative to the working directory. A file
 describes one tuning; the command line's ``--compare`` and ``--seeds`` repeat it for both paper
 controllers or for several seeds, and ``--json``, ``--rows``, ``--no-log``, ``--progress`` only
 shape the output.
@@ -25,28 +15,28 @@ config (:meth:`TuneKeys.config`): a flag overrides a key.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from wpsim import budget, configfile, defaults, distributed
 from wpsim import paths as _paths
 from wpsim._types import F64
+from wpsim.configfile import key
 from wpsim.controllers import Controller, get
-from wpsim.kernel.safety import DEFAULT_CORRIDOR
+from wpsim.options import CORRIDOR, DT, INTEGRATOR, ROBOT, SPEC_KEYS, T_MAX, TOLERANCE, in_group
 from wpsim.paths import Polyline
 from wpsim.realism import IDEAL, Realism
 from wpsim.realism import PRESETS as REALISM_PRESETS
 from wpsim.realism import model as realism_model
 from wpsim.robot import PAPER, PRESETS, Robot
-from wpsim.sim import INTEGRATORS, SimSettings
-from wpsim.sweep import RANDOM_SPECS, SweepConfig, random_spec
-from wpsim.tune.mopso import ALGORITHMS, DEFAULT_ALGORITHM
+from wpsim.sim import SimSettings
+from wpsim.sweep import SweepConfig, engine_keys, random_spec
+from wpsim.tune.mopso import ALGORITHM_LABELS, ALGORITHMS, DEFAULT_ALGORITHM
 from wpsim.tune.select import NORMALISATIONS
 
 __all__ = [
@@ -60,6 +50,7 @@ __all__ = [
     "TUNING_PRESETS",
     "TuneConfig",
     "TuneKeys",
+    "parse_bounds",
     "tune_t_max",
     "tuning_cost",
 ]
@@ -367,12 +358,12 @@ def parse_bounds(value: object) -> tuple[tuple[float, float], ...]:
     return tuple(out)
 
 
-def _at_least_1(value: object) -> int:
-    return configfile.whole(value, 1)
+def _at_least(minimum: int) -> Callable[[object], int]:
+    return lambda value: configfile.whole(value, minimum)
 
 
-#: The keys that choose the training set; giving one replaces the others when merging.
-_WHICH = ("scenario", "sweep", "waypoints")
+_WHAT, _OPTIMISER, _OUT = "what to tune", "optimiser", "output"
+_PATHS = "training and test paths (one of --scenario, --sweep, --waypoints; default the 3pi/4 turn)"
 _TURN_KEYS = {"turn_deg": "--turn-deg", "leg": "--leg"}
 _RANDOM_KEYS = {
     "path_seed": "--path-seed",
@@ -381,137 +372,222 @@ _RANDOM_KEYS = {
     "segment_length": "--segment-length",
     "turn_range": "--turn-range",
 }
+_SPEC, _N_WAYPOINTS, _SEGMENT_LENGTH, _TURN_RANGE = in_group(SPEC_KEYS, _PATHS)
+_WORKERS, _SCHEDULER = engine_keys("swarm's evaluations (split over the workers each iteration)")
 
 
 @dataclass(frozen=True, slots=True)
-class TuneKeys:
+class TuneKeys(configfile.Keys):
     """The keys of a tuning file, each parsed and checked on its own; None = not given.
 
-    The fields are the keys with ``-`` written ``_`` (and the dests of the matching flags of
-    ``wpsim tune``). :meth:`config` checks their combination and builds the
-    :class:`TuneConfig` (paths drawn, files read); range checks of the counts are
-    :meth:`TuneConfig.resolve`'s.
+    Each field declares a key and its flag of ``wpsim tune`` once
+    (:func:`wpsim.configfile.key`: the key is the field's name with ``-`` for ``_``, the
+    default the value when not given), in the order of ``wpsim tune --help``.
+    :meth:`config` checks their combination and builds the :class:`TuneConfig` (paths drawn,
+    files read); range checks of the counts are :meth:`TuneConfig.resolve`'s.
     """
 
-    controller: str | None = None
-    bounds: tuple[tuple[float, float], ...] | None = None
-    preset: str | None = None
-    evaluations: int | None = None
-    seed: int | None = None
-    particles: int | None = None
-    archive: int | None = None
-    algorithm: str | None = None
-    replicates: int | None = None
-    validation_replicates: int | None = None
-    allow_timeouts: bool | None = None
-    normalisation: str | None = None
-    scenario: str | None = None
-    sweep: str | None = None
-    waypoints: str | None = None
-    turn_deg: float | None = None
-    leg: float | None = None
-    n_paths: int | None = None
-    test_paths: int | None = None
-    path_seed: int | None = None
-    spec: str | None = None
-    n_waypoints: tuple[float, ...] | None = None
-    segment_length: tuple[float, ...] | None = None
-    turn_range: tuple[float, ...] | None = None
-    dt: float | None = None
-    tolerance: float | None = None
-    t_max: float | None = None
-    integrator: str | None = None
-    corridor: float | None = None
-    robot: str | None = None
-    robot_model: str | None = None
-    noise_replicates: int | None = None
-    noise_seed: int | None = None
-    out: str | None = None
-    allow_large: bool | None = None
-    workers: int | None = None
-    scheduler: str | None = None
+    FILE: ClassVar[str] = "tuning file"
 
-    @classmethod
-    def keys(cls) -> tuple[str, ...]:
-        """The keys of a tuning file."""
-        return tuple(f.name.replace("_", "-") for f in dataclasses.fields(cls))
-
-    @classmethod
-    def from_mapping(cls, table: Mapping[str, object], *, source: str = "") -> TuneKeys:
-        """The keys of ``table`` (a parsed tuning file), each checked; ``source`` names the
-        file in errors."""
-        t = configfile.Table(table, cls.keys(), source)
-        c = configfile
-        two = functools.partial(c.floats, count=2)
-        keys = cls(
-            controller=t.get("controller", c.text),
-            bounds=t.get("bounds", parse_bounds),
-            preset=t.get("preset", c.choice(sorted(TUNING_PRESETS))),
-            evaluations=t.get("evaluations", c.whole),
-            seed=t.get("seed", c.whole),
-            particles=t.get("particles", _at_least_1),
-            archive=t.get("archive", _at_least_1),
-            algorithm=t.get("algorithm", c.choice(sorted(ALGORITHMS))),
-            replicates=t.get("replicates", _at_least_1),
-            validation_replicates=t.get("validation-replicates", _at_least_1),
-            allow_timeouts=t.get("allow-timeouts", c.boolean),
-            normalisation=t.get("normalisation", c.choice(NORMALISATIONS)),
-            scenario=t.get("scenario", c.choice(SCENARIOS)),
-            sweep=t.get("sweep", c.text),
-            waypoints=t.get("waypoints", c.text),
-            turn_deg=t.get("turn-deg", c.finite),
-            leg=t.get("leg", c.positive),
-            n_paths=t.get("n-paths", _at_least_1),
-            test_paths=t.get("test-paths", _at_least_1),
-            path_seed=t.get("path-seed", c.whole),
-            spec=t.get("spec", c.choice(sorted(RANDOM_SPECS))),
-            n_waypoints=t.get("n-waypoints", two),
-            segment_length=t.get("segment-length", two),
-            turn_range=t.get("turn-range", two),
-            dt=t.get("dt", c.positive),
-            tolerance=t.get("tolerance", c.positive),
-            t_max=t.get("t-max", c.positive),
-            integrator=t.get("integrator", c.choice(INTEGRATORS)),
-            corridor=t.get("corridor", c.nonnegative),
-            robot=t.get("robot", c.choice(sorted(PRESETS))),
-            robot_model=t.get("robot-model", c.choice(sorted(REALISM_PRESETS))),
-            noise_replicates=t.get("noise-replicates", _at_least_1),
-            noise_seed=t.get("noise-seed", c.whole),
-            out=t.get("out", c.text),
-            allow_large=t.get("allow-large", c.boolean),
-            workers=t.get("workers", distributed.parse_workers),
-            scheduler=t.get("scheduler", distributed.parse_scheduler),
-        )
-        given = [k for k in _WHICH if getattr(keys, k) is not None]
-        if len(given) > 1:
-            where = f"{source}: " if source else ""
-            raise ValueError(f"{where}give at most one of the keys {', '.join(given)}")
-        return keys
-
-    @classmethod
-    def from_toml(cls, path: str | os.PathLike[str]) -> TuneKeys:
-        """The keys of the tuning file ``path``."""
-        return cls.from_mapping(configfile.read_toml(path, "tuning file"), source=os.fspath(path))
-
-    def merged(self, over: TuneKeys) -> TuneKeys:
-        """These keys with those given in ``over`` on top; a training set chosen in ``over``
-        (``scenario``, ``sweep`` or ``waypoints``) replaces the one chosen here."""
-        values = {
-            f.name: getattr(self, f.name)
-            if getattr(over, f.name) is None
-            else getattr(over, f.name)
-            for f in dataclasses.fields(self)
-        }
-        if any(getattr(over, k) is not None for k in _WHICH):
-            for k in _WHICH:
-                values[k] = getattr(over, k)
-        if over.workers is not None or over.scheduler is not None:  # one engine: the last given
-            values["workers"], values["scheduler"] = over.workers, over.scheduler
-        return TuneKeys(**values)
-
-    def given(self, names: Mapping[str, str]) -> list[str]:
-        """The flags (values of ``names``) of the fields (keys of ``names``) that are given."""
-        return [flag for name, flag in names.items() if getattr(self, name) is not None]
+    controller: str | None = key(
+        "new",
+        "control law: 'standard' (eq. 6), 'new' (eq. 8), another built-in or an import path "
+        "'package.module:Class' (default new)",
+        metavar="NAME",
+        group=_WHAT,
+    )
+    bounds: tuple[tuple[float, float], ...] | None = key(
+        None,
+        "gain ranges, one LO:HI per gain in the controller's order (default: the controller's "
+        "gain_bounds; 0:50 each for the paper's laws, Table I)",
+        parse=parse_bounds,
+        metavar="LO:HI,...",
+        group=_WHAT,
+    )
+    preset: str | None = key(
+        None,
+        "named optimiser settings, laid under the flags and keys given: 'paper' = --algorithm "
+        "mopso --particles 100 --archive 100 --evaluations 5000 (the paper's optimiser, Coello "
+        "Coello et al. 2004, 50 iterations of 100); 'default' = what runs without one "
+        f"(--algorithm {DEFAULT_ALGORITHM} --particles {DEFAULT_PARTICLES})",
+        choices=sorted(TUNING_PRESETS),
+        group=_OPTIMISER,
+    )
+    evaluations: int | None = key(
+        5000,
+        "objective evaluations (gain vectors tried; default 5000, as the paper)",
+        parse=configfile.whole,
+        metavar="N",
+        group=_OPTIMISER,
+    )
+    seed: int | None = key(
+        0, "optimiser seed (default 0)", parse=configfile.whole, group=_OPTIMISER, exclusive="seed"
+    )  # exclusive with the command's --seeds
+    particles: int | None = key(
+        DEFAULT_PARTICLES,
+        f"swarm size, evaluations per iteration (default {DEFAULT_PARTICLES}; the paper's MOPSO "
+        "setting: 100)",
+        parse=_at_least(1),
+        metavar="P",
+        group=_OPTIMISER,
+    )
+    archive: int | None = key(
+        100, "capacity of the front (default 100)", parse=_at_least(1), metavar="N",
+        group=_OPTIMISER,
+    )  # fmt: skip
+    algorithm: str | None = key(
+        DEFAULT_ALGORITHM,
+        "optimiser: "
+        + "; ".join(f"{k} = {v}" for k, v in ALGORITHM_LABELS.items())
+        + f" (default {DEFAULT_ALGORITHM})",
+        choices=sorted(ALGORITHMS),
+        group=_OPTIMISER,
+    )
+    replicates: int | None = key(
+        1,
+        "start headings per evaluation (offsets 0, +-1e-9, +-2e-9 ... rad), averaged to take "
+        "the chattering noise out of eq. 12/13 (default 1)",
+        parse=_at_least(1),
+        metavar="R",
+        group=_OPTIMISER,
+    )
+    robot_model: str | None = key(
+        "ideal",
+        "robot model the gains are tuned (and A re-measured) under (wpsim.realism; default "
+        "ideal, the paper's): realistic adds actuator limits, control period, latency and "
+        "odometry with noise",
+        choices=sorted(REALISM_PRESETS),
+        group=_OPTIMISER,
+    )
+    noise_replicates: int | None = key(
+        1,
+        "runs per training path and start heading with different noise, averaged in every "
+        "evaluation (noise id (q*R + r)*M + m: the same for every candidate; default 1; needs "
+        "a robot model with noise)",
+        parse=_at_least(1),
+        metavar="M",
+        group=_OPTIMISER,
+    )
+    noise_seed: int | None = key(
+        0,
+        "seed of the robot model's noise (default 0)",
+        parse=_at_least(0),
+        metavar="S",
+        group=_OPTIMISER,
+    )
+    validation_replicates: int | None = key(
+        DEFAULT_VALIDATION_REPLICATES,
+        "start headings used to re-measure point A and the default gains "
+        f"(default {DEFAULT_VALIDATION_REPLICATES})",
+        parse=_at_least(1),
+        metavar="R",
+        group=_OPTIMISER,
+    )
+    allow_timeouts: bool | None = key(
+        False,
+        "score runs that do not reach the goal by t_max too (default: such gains are "
+        "infeasible, NaN)",
+        parse=configfile.boolean,
+        action="store_true",
+        group=_OPTIMISER,
+    )
+    normalisation: str | None = key(
+        "minmax",
+        "how point A is chosen: least mean square of the objectives min-max normalised over "
+        "the front (default minmax), or of the raw values (none)",
+        choices=NORMALISATIONS,
+        group=_OPTIMISER,
+    )
+    allow_large: bool | None = key(
+        False,
+        "start even if the estimated cost (robot-steps, memory) passes the limits of this "
+        "machine (wpsim.budget)",
+        parse=configfile.boolean,
+        action="store_true",
+        group=_OPTIMISER,
+    )
+    scenario: str | None = key(
+        "turn",
+        "training set: 'turn' (leg, turn, leg), 'complex' (the Fig. 7-like trajectory), "
+        "'random' (--n-paths seeded random polylines), 'paper' (the four trajectories of "
+        "Table III)",
+        choices=SCENARIOS,
+        group=_PATHS,
+        exclusive="training set",
+    )
+    sweep: str | None = key(
+        None,
+        "train on the paths of a sweep file (its scenarios, seeds, spec, leg, waypoints; see "
+        "wpsim sweep and data/sweeps/); its controllers, gains and settings are not used",
+        metavar="SWEEP.toml",
+        group=_PATHS,
+        exclusive="training set",
+    )
+    waypoints: str | None = key(
+        None,
+        "train on a CSV file with the header 'x,y', mm",
+        metavar="FILE",
+        group=_PATHS,
+        exclusive="training set",
+    )
+    turn_deg: float | None = key(
+        DEFAULT_TURN_DEG,
+        f"turn scenario: turn angle, degrees (default {DEFAULT_TURN_DEG:g})",
+        parse=configfile.finite,
+        metavar="DEG",
+        group=_PATHS,
+    )
+    leg: float | None = key(
+        defaults.TURN_LEG,
+        f"turn scenario: leg length, mm (default {defaults.TURN_LEG:g})",
+        parse=configfile.positive,
+        metavar="MM",
+        group=_PATHS,
+    )
+    n_paths: int | None = key(
+        DEFAULT_N_PATHS,
+        "random scenario: training polylines, each run by every evaluation "
+        f"(default {DEFAULT_N_PATHS})",
+        parse=_at_least(1),
+        metavar="Q",
+        group=_PATHS,
+    )
+    test_paths: int | None = key(
+        None,
+        "held-out random polylines (from --spec) on which point A is measured after tuning",
+        parse=_at_least(1),
+        metavar="N",
+        group=_PATHS,
+    )
+    path_seed: int | None = key(
+        0,
+        "seed of the random polylines, training then test (default 0)",
+        parse=configfile.whole,
+        metavar="S",
+        group=_PATHS,
+    )
+    spec: str | None = key(like=_SPEC)
+    n_waypoints: tuple[float, ...] | None = key(like=_N_WAYPOINTS)
+    segment_length: tuple[float, ...] | None = key(like=_SEGMENT_LENGTH)
+    turn_range: tuple[float, ...] | None = key(like=_TURN_RANGE)
+    dt: float | None = key(like=DT)
+    tolerance: float | None = key(like=TOLERANCE)
+    t_max: float | None = key(
+        None,
+        f"time limit per run, s (default {TUNE_TIME_FACTOR:g} x the longest path / v_r)",
+        like=T_MAX,
+    )
+    integrator: str | None = key(like=INTEGRATOR)
+    corridor: float | None = key(like=CORRIDOR)
+    robot: str | None = key(like=ROBOT)
+    out: str | None = key(
+        DEFAULT_OUT,
+        f"directory of the JSON summary and MCAP log (default {DEFAULT_OUT})",
+        metavar="DIR",
+        group=_OUT,
+    )
+    workers: int | None = key(like=_WORKERS)
+    scheduler: str | None = key(like=_SCHEDULER)
 
     def with_preset(self) -> TuneKeys:
         """These keys with the :data:`TUNING_PRESETS` entry of :attr:`preset` filling the
@@ -549,24 +625,17 @@ class TuneKeys:
                 f"--n-paths only applies to --scenario random, not to {_chosen(scenario)}"
             )
         spec = random_spec(self.spec, self.n_waypoints, self.segment_length, self.turn_range)[0]
-        robot = PRESETS["paper" if self.robot is None else self.robot]
+        robot = PRESETS[self.value("robot")]
         settings = SimSettings(
-            dt=defaults.DT if self.dt is None else self.dt,
-            tolerance=defaults.TOLERANCE if self.tolerance is None else self.tolerance,
-            t_max=self.t_max,
-            integrator=defaults.INTEGRATOR if self.integrator is None else self.integrator,
-            corridor=DEFAULT_CORRIDOR if self.corridor is None else self.corridor,
+            **{k: self.value(k) for k in ("dt", "tolerance", "t_max", "integrator", "corridor")}
         )
         if self.robot_model in (None, "ideal") and self.noise_seed is not None:
             raise ValueError(
                 "--noise-seed applies only to a robot model with noise (--robot-model)"
             )
-        realism = realism_model(
-            "ideal" if self.robot_model is None else self.robot_model,
-            noise_seed=0 if self.noise_seed is None else self.noise_seed,
-        )
+        realism = realism_model(self.value("robot_model"), noise_seed=self.value("noise_seed"))
         self._check_size(scenario, spec, settings, robot)
-        rng = np.random.default_rng(0 if self.path_seed is None else self.path_seed)
+        rng = np.random.default_rng(self.value("path_seed"))
         label, train = self._training_set(scenario, spec, rng)
         test: tuple[Polyline, ...] = ()
         if self.test_paths is not None:
@@ -574,31 +643,28 @@ class TuneKeys:
                 Polyline(p.waypoints, name=f"test-{i}")
                 for i, p in enumerate(_paths.random_polylines(self.test_paths, rng, spec))
             )
+        v = self.value
         return TuneConfig(
-            controller="new" if self.controller is None else self.controller,
-            evaluations=5000 if self.evaluations is None else self.evaluations,
-            seed=0 if self.seed is None else self.seed,
-            n_particles=DEFAULT_PARTICLES if self.particles is None else self.particles,
-            archive_size=100 if self.archive is None else self.archive,
-            algorithm=DEFAULT_ALGORITHM if self.algorithm is None else self.algorithm,
+            controller=v("controller"),
+            evaluations=v("evaluations"),
+            seed=v("seed"),
+            n_particles=v("particles"),
+            archive_size=v("archive"),
+            algorithm=v("algorithm"),
             bounds=self.bounds,
             paths=train,
             test_paths=test,
             scenario=label,
             robot=robot,
             settings=settings,
-            replicates=1 if self.replicates is None else self.replicates,
-            validation_replicates=(
-                DEFAULT_VALIDATION_REPLICATES
-                if self.validation_replicates is None
-                else self.validation_replicates
-            ),
-            require_arrival=not self.allow_timeouts,
-            normalisation="minmax" if self.normalisation is None else self.normalisation,
+            replicates=v("replicates"),
+            validation_replicates=v("validation_replicates"),
+            require_arrival=not v("allow_timeouts"),
+            normalisation=v("normalisation"),
             robot_model=realism,
-            noise_replicates=1 if self.noise_replicates is None else self.noise_replicates,
-            out=DEFAULT_OUT if self.out is None else self.out,
-            allow_large=bool(self.allow_large),
+            noise_replicates=v("noise_replicates"),
+            out=v("out"),
+            allow_large=v("allow_large"),
             workers=self.workers,
             scheduler=self.scheduler,
         )
@@ -617,7 +683,7 @@ class TuneKeys:
         cost from the counts alone (:func:`tuning_cost`)."""
         longest = (spec.n_waypoints[1] - 1) * spec.segment_length[1]
         if scenario == "random":
-            n_train = DEFAULT_N_PATHS if self.n_paths is None else self.n_paths
+            n_train = self.value("n_paths")
         elif scenario == "sweep":
             sweep = SweepConfig.from_toml(str(self.sweep))
             n_train = sweep.n_paths
@@ -626,18 +692,14 @@ class TuneKeys:
             return  # a handful of paths: TuneConfig.resolve estimates the cost
         if self.allow_large:
             return
+        v = self.value
+        noise = v("noise_replicates")
         tuning_cost(
-            evaluations=5000 if self.evaluations is None else max(self.evaluations, 0),
-            n_particles=DEFAULT_PARTICLES if self.particles is None else self.particles,
+            evaluations=max(v("evaluations"), 0),
+            n_particles=v("particles"),
             n_gains=0,
-            replicates=(1 if self.replicates is None else self.replicates)
-            * (1 if self.noise_replicates is None else self.noise_replicates),
-            validation_replicates=(
-                DEFAULT_VALIDATION_REPLICATES
-                if self.validation_replicates is None
-                else self.validation_replicates
-            )
-            * (1 if self.noise_replicates is None else self.noise_replicates),
+            replicates=v("replicates") * noise,
+            validation_replicates=v("validation_replicates") * noise,
             n_train=n_train,
             n_test=0 if self.test_paths is None else self.test_paths,
             longest=longest,
@@ -663,9 +725,7 @@ class TuneKeys:
             polys = tuple(p for _, p, _ in sweep.polylines())
             return f"sweep {sweep.name} ({len(polys)} path(s))", polys
         if scenario == "turn":
-            turn_deg = DEFAULT_TURN_DEG if self.turn_deg is None else self.turn_deg
-            leg = defaults.TURN_LEG if self.leg is None else self.leg
-            poly = _paths.turn(turn_deg, leg=leg)
+            poly = _paths.turn(self.value("turn_deg"), leg=self.value("leg"))
             return poly.name, (poly,)
         if scenario == "complex":
             return "complex", (_paths.complex_trajectory(),)
@@ -673,7 +733,7 @@ class TuneKeys:
             return "paper (turns of 45, 90, 135 degrees and complex)", tuple(
                 _paths.paper_scenarios()
             )
-        q = DEFAULT_N_PATHS if self.n_paths is None else self.n_paths
+        q = self.value("n_paths")
         train = tuple(
             Polyline(p.waypoints, name=f"train-{i}")
             for i, p in enumerate(_paths.random_polylines(q, rng, spec))

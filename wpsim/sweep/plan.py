@@ -1,0 +1,339 @@
+"""A sweep's batches, cut from the sweep file alone: :func:`plan` groups the runs of
+:meth:`~wpsim.sweep.SweepConfig.runs` by what one :func:`wpsim.sim.simulate` call shares
+(controller, time step, tolerance, robot model) and cuts each group into batches of about
+:data:`TASK_SECONDS` of work by the cost model below, so that batch ``b`` (its runs, and the
+``batch`` and ``lane`` of each in the log) is the same in-process and on any cluster."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from wpsim import budget, controllers, defaults, distributed, paths
+from wpsim.logs.schemas import trace_mode
+from wpsim.paths import Polyline
+from wpsim.realism import IDEAL, Realism
+from wpsim.realism import model as realism_model
+from wpsim.robot import PRESETS
+from wpsim.sim import SimSettings
+
+__all__ = [
+    "POSE_S_PER_SAMPLE",
+    "SIM_S_PER_STEP",
+    "SIM_THREADS",
+    "TASK_SECONDS",
+    "TRACE_S_PER_STEP",
+    "TURN",
+    "RunSpec",
+    "SweepPlan",
+    "batches",
+    "in_process_seconds",
+    "plan",
+    "seconds_per_step",
+    "task_size",
+    "turn_deg",
+]
+
+#: A scenario of one turn: ``turn-<deg>``.
+TURN = re.compile(r"^turn-(\d+(?:\.\d+)?)$")
+
+
+@dataclass(frozen=True, slots=True)
+class RunSpec:
+    """One run of a sweep.
+
+    Attributes:
+        run: run id, 0 … (runs − 1), in the order of :meth:`~wpsim.sweep.SweepConfig.runs`.
+        scenario: scenario label (``turn-45``, ``complex``, ``random``, a CSV stem, …).
+        polyline: the reference path (mm).
+        controller: controller name or import path.
+        gains: the controller's gains.
+        seed: generator seed of a random polyline, else None.
+        dt: time step, s.
+        heading_offset: start heading minus the first segment's heading, rad.
+        tolerance: waypoint tolerance d_T of eq. 11, mm.
+        gain_set: where the gains come from: ``default`` (the controller's documented
+            defaults), ``tuned`` (point A of a tuning summary, the sweep's ``tuned``) or
+            ``custom`` (listed in the sweep's ``gains``; ``custom 1``, ``custom 2``, … when a
+            controller has several). Tables group runs by controller and gain set.
+        robot_model: the robot model (:mod:`wpsim.realism`); its noise is keyed by ``run``.
+    """
+
+    run: int
+    scenario: str
+    polyline: Polyline
+    controller: str
+    gains: tuple[float, ...]
+    seed: int | None
+    dt: float
+    heading_offset: float
+    gain_set: str = "default"
+    tolerance: float = defaults.TOLERANCE
+    robot_model: Realism = IDEAL
+
+
+class SweepPlan:
+    """What a sweep runs and what it costs, for :class:`wpsim.sweep.SweepConfig` (a base
+    class of it, reading its fields): the paths, the gain sets, the runs with their ids, how
+    many, and the cost estimated from the configuration alone (:mod:`wpsim.budget`)."""
+
+    __slots__ = ()
+
+    def models(self) -> tuple[Realism, ...]:
+        """The :class:`wpsim.realism.Realism` of each of :attr:`robot_models`."""
+        out = []
+        for name in self.robot_models:
+            if name == "ideal":
+                out.append(IDEAL)
+            else:
+                out.append(realism_model(name, **dict(self.realism), noise_seed=self.noise_seed))
+        return tuple(out)
+
+    def settings(self, dt: float, tolerance: float | None = None) -> SimSettings:
+        """The simulation settings of the runs at time step ``dt`` (s) and waypoint tolerance
+        ``tolerance`` (mm; may be left out when the sweep has one)."""
+        if tolerance is None:
+            if len(self.tolerances) != 1:
+                raise ValueError(f"the sweep has {len(self.tolerances)} tolerances: say which one")
+            tolerance = self.tolerances[0]
+        return SimSettings(
+            dt=float(dt),
+            tolerance=float(tolerance),
+            t_max=self.t_max,
+            integrator=self.integrator,
+            corridor=float(self.corridor),
+        )
+
+    def _turns(self, turns_deg: Sequence[float]) -> list[tuple[str, Polyline, int | None]]:
+        """(scenario, polyline, None) of the turns ``turns_deg`` (degrees) at every leg length,
+        leg by leg; the path is named ``turn-<deg>-leg<mm>`` when there are several legs."""
+        out: list[tuple[str, Polyline, int | None]] = []
+        for leg in self.legs:
+            for deg in turns_deg:
+                p = paths.turn(deg, leg=leg)
+                if len(self.legs) > 1:
+                    p = Polyline(p.waypoints, name=f"{p.name}-leg{leg:g}")
+                out.append((f"turn-{deg:g}", p, None))
+        return out
+
+    def polylines(self) -> list[tuple[str, Polyline, int | None]]:
+        """(scenario, polyline, seed) of every path of the sweep, in order."""
+        out: list[tuple[str, Polyline, int | None]] = []
+        for s in self.scenarios:
+            if s == "paper":  # the turns of paths.paper_scenarios() at every leg, then complex
+                out += self._turns(defaults.PAPER_TURNS_DEG)
+                out.append(("complex", paths.complex_trajectory(), None))
+            elif s == "complex":
+                out.append(("complex", paths.complex_trajectory(), None))
+            elif s == "random":
+                for seed in self.seeds:
+                    (p,) = paths.random_polylines(1, np.random.default_rng(seed), self.spec)
+                    out.append(("random", Polyline(p.waypoints, name=f"random-seed{seed}"), seed))
+            else:
+                out += self._turns([turn_deg(s, math.nan)])
+        for file in self.waypoints:
+            stem = os.path.splitext(os.path.basename(file))[0]
+            p = paths.read_waypoints_csv(file)
+            out.append((stem, Polyline(p.waypoints, name=stem), None))
+        return out
+
+    def gain_sets(self, controller: str) -> tuple[tuple[str, tuple[float, ...]], ...]:
+        """(label, gains) of every gain set of ``controller`` (labels as
+        :attr:`RunSpec.gain_set`): the listed sets or else the defaults, then the tuned set."""
+        default = tuple(float(g) for g in controllers.get(controller).default_gains)
+        listed = [tuple(g) for g in dict(self.gains).get(controller, (default,))]
+        n_custom = sum(g != default for g in listed)
+        sets, i = [], 0
+        for g in listed:
+            if g == default:
+                sets.append(("default", g))
+            else:
+                i += 1
+                sets.append(("custom" if n_custom == 1 else f"custom {i}", g))
+        sets += [("tuned", t.gains) for t in self.tuned if t.controller == controller]
+        return tuple(sets)
+
+    def runs(self) -> list[RunSpec]:
+        """Every run: for each robot model, path, controller, gain set, dt, tolerance and
+        heading offset, in order."""
+        out: list[RunSpec] = []
+        axes = itertools.product(self.models(), self.polylines(), self.controllers)
+        for model, (scenario, poly, seed), ctrl in axes:
+            repeats = (self.gain_sets(ctrl), self.dts, self.tolerances, self.heading_offsets)
+            for (label, g), dt, tol, off in itertools.product(*repeats):
+                out.append(
+                    RunSpec(len(out), scenario, poly, ctrl, g, seed, dt, off, label, tol, model)
+                )
+        return out
+
+    @property
+    def n_paths(self) -> int:
+        """Paths of the sweep (the length of :meth:`polylines`), counted without drawing any."""
+        turns = len(self.legs)
+        per = {
+            "paper": len(defaults.PAPER_TURNS_DEG) * turns + 1,
+            "random": len(self.seeds),
+            "complex": 1,
+        }
+        return sum(per.get(s, turns) for s in self.scenarios) + len(self.waypoints)
+
+    @property
+    def n_runs(self) -> int:
+        """Runs of the sweep (the length of :meth:`runs`), counted without listing them."""
+        sets = sum(len(self.gain_sets(c)) for c in self.controllers)
+        repeats = len(self.dts) * len(self.tolerances) * len(self.heading_offsets)
+        return self.n_paths * sets * repeats * len(self.robot_models)
+
+    def path_bounds(self) -> list[tuple[int, float]]:
+        """(count, longest length mm) of the paths of each scenario and waypoints file, without
+        drawing any random polyline (the longest a spec allows stands for them)."""
+        out: list[tuple[int, float]] = []
+        for s in self.scenarios:
+            if s == "paper":
+                out += [(1, p.length) for _, p, _ in self._turns(defaults.PAPER_TURNS_DEG)]
+                out.append((1, paths.complex_trajectory().length))
+            elif s == "complex":
+                out.append((1, paths.complex_trajectory().length))
+            elif s == "random":
+                longest = (self.spec.n_waypoints[1] - 1) * self.spec.segment_length[1]
+                out.append((len(self.seeds), longest))
+            else:
+                out += [(1, p.length) for _, p, _ in self._turns([turn_deg(s, math.nan)])]
+        out += [(1, paths.read_waypoints_csv(f).length) for f in self.waypoints]
+        return out
+
+    def cost(self) -> budget.Cost:
+        """What the sweep would cost, estimated from the configuration alone in a few
+        microseconds (see :mod:`wpsim.budget`): robot-steps bounded by each run's time limit."""
+        robot = PRESETS[self.robot]
+        per_path = (
+            sum(len(self.gain_sets(c)) for c in self.controllers)
+            * len(self.heading_offsets)
+            * len(self.tolerances)
+            * len(self.robot_models)
+        )
+        steps = pose_samples = 0.0
+        for dt in self.dts:
+            for count, length in self.path_bounds():
+                if self.t_max is not None:
+                    t_max = self.t_max
+                elif robot.v_ref > 0:
+                    t_max = defaults.TIME_FACTOR * length / robot.v_ref + defaults.TIME_SLACK
+                else:
+                    t_max = math.inf
+                n = count * per_path * budget.samples(t_max, dt)
+                steps += n
+                pose_samples += n * min(1.0, self.pose_rate * dt)
+        stride = trace_mode(self.trace)[1]
+        runs = self.n_runs
+        group = max(self.n_paths * len(self.gain_sets(c)) for c in self.controllers)
+        lanes = min(self.batch_size, group * len(self.heading_offsets))
+        log = (
+            runs * budget.LOG_BYTES_PER_RUN
+            + pose_samples * budget.LOG_BYTES_PER_POSE
+            + steps * budget.LOG_BYTES_PER_LEG_STEP
+            + (steps * budget.LOG_BYTES_PER_TRACE_STEP / stride if stride else 0.0)
+        )
+        memory = (
+            budget.SWEEP_BYTES_BASE
+            + self.n_paths * budget.SWEEP_BYTES_PER_PATH
+            + runs * budget.SWEEP_BYTES_PER_RUN
+            + lanes * budget.SWEEP_BYTES_PER_LANE
+        )
+        return budget.Cost("sweep", runs, steps, log, memory, lanes)
+
+    def check_cost(self, limits: budget.Limits | None = None) -> budget.Cost:
+        """:meth:`cost`, after raising :class:`wpsim.budget.TooLarge` if it passes a limit
+        and :attr:`allow_large` is False."""
+        cost = self.cost()
+        cost.check(allowed=self.allow_large, limits=limits)
+        return cost
+
+
+def turn_deg(scenario: str, default: float) -> float:
+    """The angle of a ``turn-<deg>`` scenario, degrees, else ``default``."""
+    m = TURN.match(scenario)
+    return float(m.group(1)) if m else default
+
+
+#: Work aimed at per batch, s of one core: a batch is one simulate call, and on a cluster one
+#: task and one shard. The scheduling overhead of a task (``TASK_OVERHEAD_S`` in
+#: :mod:`wpsim.distributed`, measured 2-6 ms) is then ~0.3 % of it, and a sweep of 10^6 runs
+#: still makes thousands of tasks to balance over a hundred workers.
+TASK_SECONDS = 2.0
+#: Cost model of a sweep per robot-step of :meth:`SweepConfig.cost` (a bound: each run's time
+#: limit; the random sharp-turn sweep takes 1/6 of it), s of one core: simulating, writing the
+#: trace, and a pose message sample (times the share of steps that have one, ``pose_rate·dt``).
+#: Measured on the 2-core VM (906 random sharp-turn runs of the new law, one thread, 24 500
+#: robot-steps of the bound per run): 0.41 ms per run simulated, 1.4 ms more with the trace,
+#: 0.43 ms more with 10 Hz poses.
+SIM_S_PER_STEP = 1.7e-8
+TRACE_S_PER_STEP = 5.7e-8
+POSE_S_PER_SAMPLE = 1.75e-7
+#: The simulator's threads in a batch, in this process and in a task on a Dask worker: 1, one
+#: kernel clock for the log's time line (log format 2: a run's samples are at its start tick
+#: plus i·dt, the start tick being the kernel tick at which it took a lane; with 2 kernel
+#: threads that tick would depend on how the threads interleave, and a run's ``log_start``
+#: with it). The other core compresses in this process; on a cluster each worker is one core.
+SIM_THREADS = 1
+
+
+def batches(runs: Sequence[RunSpec], batch_size: int) -> list[list[RunSpec]]:
+    """Runs grouped by (controller, dt, tolerance, robot model) in run order (the runs of
+    one :func:`~wpsim.sim.simulate` call share its settings), each group cut into batches."""
+    groups: dict[tuple[str, float, float, Realism], list[RunSpec]] = {}
+    for r in runs:
+        groups.setdefault((r.controller, r.dt, r.tolerance, r.robot_model), []).append(r)
+    out = []
+    for group in groups.values():
+        out += [group[i : i + batch_size] for i in range(0, len(group), batch_size)]
+    return out
+
+
+def seconds_per_step(config: SweepPlan) -> float:
+    """Estimated seconds of one core per robot-step of :meth:`SweepConfig.cost` (the cost
+    model above: simulation, trace, poses)."""
+    pose_share = sum(min(1.0, config.pose_rate * dt) for dt in config.dts) / len(config.dts)
+    stride = trace_mode(config.trace)[1]  # 0: no trace; K: every K-th step
+    return (
+        SIM_S_PER_STEP
+        + (TRACE_S_PER_STEP / stride if stride else 0.0)
+        + POSE_S_PER_SAMPLE * pose_share
+    )
+
+
+def task_size(config: SweepPlan) -> int:
+    """Runs per batch: at most :attr:`SweepConfig.batch_size`, and about :data:`TASK_SECONDS`
+    of work by the cost model (:func:`seconds_per_step`). It depends on the sweep file alone,
+    never on where the sweep runs, so that the batches (the ``batch`` and ``lane`` of every
+    run in the log) are the same in-process and on any number of workers."""
+    cost = config.cost()
+    per_run = cost.robot_steps / max(cost.runs, 1) * seconds_per_step(config)
+    if not per_run > 0 or not math.isfinite(per_run):
+        return config.batch_size
+    return max(1, min(config.batch_size, int(TASK_SECONDS / per_run)))
+
+
+def plan(config: SweepPlan, runs: Sequence[RunSpec] | None = None) -> list[list[RunSpec]]:
+    """The batches of the sweep, in order: the runs grouped as :func:`batches` groups them, each
+    group cut into the fewest batches of at most :func:`task_size` runs, of sizes differing by
+    at most one (so that no task is a small leftover). Batch ``b`` is ``plan(config)[b]``:
+    one simulate call, and on a cluster one task and shard ``b``."""
+    size = task_size(config)
+    out = []
+    for group in batches(config.runs() if runs is None else runs, 2**62):
+        k = -(-len(group) // size)
+        out += [group[s] for s in distributed.split(len(group), k)]
+    return out
+
+
+def in_process_seconds(config: SweepPlan) -> float:
+    """The cost model's estimate of the sweep's wall time in this process, s: its robot-step
+    bound times :func:`seconds_per_step` (one kernel thread, :data:`SIM_THREADS`)."""
+    return config.cost().robot_steps * seconds_per_step(config)
