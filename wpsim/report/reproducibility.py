@@ -1,17 +1,17 @@
-"""The report's reproducibility block: package versions, the source tree's commit, the seeds
-and provenance the input logs record, their configurations and the rebuild command."""
+"""The report's reproducibility block: package versions, the source tree's commit
+(:func:`wpsim.sweep.provenance.git_commit`, as a sweep log records it), the seeds and
+provenance the input logs record, their configurations and the rebuild command."""
 
 from __future__ import annotations
 
 import platform
-import subprocess
-from pathlib import Path
 
 from wpsim.report.inputs import Inputs
 from wpsim.report.model import Reproducibility
 from wpsim.report.text import short_list
+from wpsim.sweep.provenance import git_commit
 
-__all__ = ["git_commit", "reproducibility", "versions"]
+__all__ = ["reproducibility", "versions"]
 
 
 def versions() -> dict[str, str]:
@@ -27,28 +27,9 @@ def versions() -> dict[str, str]:
     return out
 
 
-def git_commit() -> str:
-    """The commit of the source tree wpsim runs from ("+dirty" if it has changes), or
-    "unknown" outside a git checkout."""
-    root = Path(__file__).resolve().parents[2]
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return head + ("+dirty" if dirty else "") if head else "unknown"
+def _commit(sha: str, dirty: str) -> str:
+    """A commit as the report shows it: ``sha``, with "+dirty" if the tree had changes."""
+    return sha + "+dirty" if dirty == "true" else sha
 
 
 def _seeds(inputs: Inputs) -> tuple[tuple[str, str], ...]:
@@ -68,9 +49,7 @@ def _provenance(inputs: Inputs) -> tuple[tuple[str, str, str, str], ...]:
     out = []
     for log in inputs.sweeps:
         md = log.metadata or {}
-        commit = md.get("git_commit", "unknown")
-        if md.get("git_dirty") == "true":
-            commit += "+dirty"
+        commit = _commit(md.get("git_commit", "unknown"), md.get("git_dirty", ""))
         command = next((md[k] for k in ("command", "command_line", "argv") if md.get(k)), "–")
         out.append((log.path, md.get("wpsim_version", "unknown"), commit, command))
     return tuple(out)
@@ -80,7 +59,7 @@ def reproducibility(inputs: Inputs, command: str) -> Reproducibility:
     """The block for a report built from ``inputs`` by ``command``."""
     return Reproducibility(
         versions=versions(),
-        git_commit=git_commit(),
+        git_commit=_commit(*git_commit()),
         seeds=_seeds(inputs),
         inputs=tuple(inputs.files),
         command=command,
