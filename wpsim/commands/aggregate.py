@@ -117,128 +117,71 @@ def _arrival(df: pl.DataFrame) -> list[str]:
     ]
 
 
-def _turn_text(df: pl.DataFrame) -> str:
-    rows = zip(
-        df["controller"],
-        df["gain_set"],
-        [f"{lo:g}-{hi:g}" for lo, hi in zip(df["turn_lo"], df["turn_hi"], strict=True)],
-        [str(n) for n in df["n_runs"]],
-        _ci(df, "mean_cross_track", ".3g"),
-        _ci(df, "mean_velocity_error", ".3g"),
-        [f"{v:.3g}" for v in df["max_abs_cross_track"]],
-        [f"{v:.3g}" for v in df["p95_abs_cross_track"]],
-        _ci(df, "angular_effort", ".3g"),
-        _arrival(df),
-        _ci(df, "time_to_goal", ".4g"),
-        strict=True,
-    )
-    header = [
-        "controller",
-        "gains",
-        "turn (deg)",
-        "runs",
-        "mean |T| mm [95% CI]",
-        "mean |v-v_r| mm/s [95% CI]",
-        "max |T|",
-        "p95 |T|",
-        "sum |dω| rad/s [95% CI]",
-        "arrived [Wilson]",
-        "time to goal s [95% CI]",
-    ]
-    return text_table(header, [list(r) for r in rows], align="lllr")
-
-
 def _fmt(values: pl.Series, fmt: str = ".3g") -> list[str]:
     return ["-" if v is None or v != v else format(v, fmt) for v in values]
 
 
-def _turn_safety_text(df: pl.DataFrame) -> str:
-    rows = zip(
-        df["controller"],
-        df["gain_set"],
-        [f"{lo:g}-{hi:g}" for lo, hi in zip(df["turn_lo"], df["turn_hi"], strict=True)],
-        [str(n) for n in df["n_runs"]],
-        _ci(df, "mean_corner_cut", ".3g"),
-        _fmt(df["max_corner_cut"]),
-        _ci(df, "mean_overshoot", ".3g"),
-        _fmt(df["max_overshoot"]),
-        _ci(df, "time_outside_corridor", ".3g"),
-        _ci(df, "distance_outside_corridor", ".3g"),
-        strict=True,
-    )
-    header = [
-        "controller",
-        "gains",
-        "turn (deg)",
-        "runs",
-        "corner cut mm [95% CI]",
-        "max cut",
-        "overshoot mm [95% CI]",
-        "max overshoot",
-        "outside s [95% CI]",
-        "outside mm [95% CI]",
-    ]
-    return text_table(header, [list(r) for r in rows], align="lllr")
+#: The columns of the printed tables after controller, gains, turn or scenario and runs:
+#: (header, column, how), ``how`` a format (".3g"), "ci:<format>" (the value and its 95 %
+#: interval), "opt:<format>" ("-" where missing) or "arrival" (arrived/runs [Wilson]).
+_TURN_COLUMNS = (
+    ("mean |T| mm [95% CI]", "mean_cross_track", "ci:.3g"),
+    ("mean |v-v_r| mm/s [95% CI]", "mean_velocity_error", "ci:.3g"),
+    ("max |T|", "max_abs_cross_track", ".3g"),
+    ("p95 |T|", "p95_abs_cross_track", ".3g"),
+    ("sum |dω| rad/s [95% CI]", "angular_effort", "ci:.3g"),
+    ("arrived [Wilson]", "", "arrival"),
+    ("time to goal s [95% CI]", "time_to_goal", "ci:.4g"),
+)
+_SCENARIO_COLUMNS = (
+    ("eq. 12 mm [95% CI]", "mean_cross_track", "ci:.3g"),
+    ("eq. 13 mm/s [95% CI]", "mean_velocity_error", "ci:.3g"),
+    ("run's max |T| mm [95% CI]", "mean_max_cross_track", "ci:.3g"),
+    ("max |T|", "max_cross_track", ".3g"),
+    ("sum |dω| rad/s [95% CI]", "angular_effort", "ci:.3g"),
+    ("arrived [Wilson]", "", "arrival"),
+    ("time to goal s [95% CI]", "time_to_goal", "ci:.4g"),
+)
+_OUTSIDE = (
+    ("outside s [95% CI]", "time_outside_corridor", "ci:.3g"),
+    ("outside mm [95% CI]", "distance_outside_corridor", "ci:.3g"),
+)
+_TURN_SAFETY_COLUMNS = (
+    ("corner cut mm [95% CI]", "mean_corner_cut", "ci:.3g"),
+    ("max cut", "max_corner_cut", "opt:.3g"),
+    ("overshoot mm [95% CI]", "mean_overshoot", "ci:.3g"),
+    ("max overshoot", "max_overshoot", "opt:.3g"),
+    *_OUTSIDE,
+)
+_SCENARIO_SAFETY_COLUMNS = (
+    ("mean deviation mm [95% CI]", "mean_path_deviation", "ci:.3g"),
+    ("max deviation", "max_path_deviation", "opt:.3g"),
+    *_OUTSIDE,
+    ("max cut", "max_corner_cut", "opt:.3g"),
+    ("max overshoot", "max_overshoot", "opt:.3g"),
+)
 
 
-def _scenario_safety_text(df: pl.DataFrame) -> str:
-    rows = zip(
-        df["controller"],
-        df["gain_set"],
-        df["scenario"],
-        [str(n) for n in df["n_runs"]],
-        _ci(df, "mean_path_deviation", ".3g"),
-        _fmt(df["max_path_deviation"]),
-        _ci(df, "time_outside_corridor", ".3g"),
-        _ci(df, "distance_outside_corridor", ".3g"),
-        _fmt(df["max_corner_cut"]),
-        _fmt(df["max_overshoot"]),
-        strict=True,
-    )
-    header = [
-        "controller",
-        "gains",
-        "scenario",
-        "runs",
-        "mean deviation mm [95% CI]",
-        "max deviation",
-        "outside s [95% CI]",
-        "outside mm [95% CI]",
-        "max cut",
-        "max overshoot",
-    ]
-    return text_table(header, [list(r) for r in rows], align="lllr")
-
-
-def _scenario_text(df: pl.DataFrame) -> str:
-    rows = zip(
-        df["controller"],
-        df["gain_set"],
-        df["scenario"],
-        [str(n) for n in df["n_runs"]],
-        _ci(df, "mean_cross_track", ".3g"),
-        _ci(df, "mean_velocity_error", ".3g"),
-        _ci(df, "mean_max_cross_track", ".3g"),
-        [f"{v:.3g}" for v in df["max_cross_track"]],
-        _ci(df, "angular_effort", ".3g"),
-        _arrival(df),
-        _ci(df, "time_to_goal", ".4g"),
-        strict=True,
-    )
-    header = [
-        "controller",
-        "gains",
-        "scenario",
-        "runs",
-        "eq. 12 mm [95% CI]",
-        "eq. 13 mm/s [95% CI]",
-        "run's max |T| mm [95% CI]",
-        "max |T|",
-        "sum |dω| rad/s [95% CI]",
-        "arrived [Wilson]",
-        "time to goal s [95% CI]",
-    ]
-    return text_table(header, [list(r) for r in rows], align="lllr")
+def _text(df: pl.DataFrame, columns: tuple[tuple[str, str, str], ...]) -> str:
+    """A table per controller, gain set and turn-angle bin (or scenario) as text."""
+    if "scenario" in df.columns:
+        what, keys = "scenario", list(df["scenario"])
+    else:
+        turns = zip(df["turn_lo"], df["turn_hi"], strict=True)
+        what, keys = "turn (deg)", [f"{lo:g}-{hi:g}" for lo, hi in turns]
+    cells = [df["controller"], df["gain_set"], keys, [str(n) for n in df["n_runs"]]]
+    for _, column, how in columns:
+        kind, _, fmt = how.rpartition(":")
+        if how == "arrival":
+            cells.append(_arrival(df))
+        elif kind == "ci":
+            cells.append(_ci(df, column, fmt))
+        elif kind == "opt":
+            cells.append(_fmt(df[column], fmt))
+        else:
+            cells.append([format(v, fmt) for v in df[column]])
+    header = ["controller", "gains", what, "runs", *(h for h, _, _ in columns)]
+    return text_table(header, [list(r) for r in zip(*cells, strict=True)], align="lllr")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -312,14 +255,14 @@ def run(args: argparse.Namespace) -> int:
         fh.write("\n".join(md))
     print(f"{complete.height} complete runs from {len(args.files)} log(s)\n")
     print(f"per controller, gain set and turn angle ({args.bin_width:g} degree bins):")
-    print(_turn_text(turns) if turns.height else "(no turn segments)")
+    print(_text(turns, _TURN_COLUMNS) if turns.height else "(no turn segments)")
     print("\nper controller, gain set and scenario (metrics per run, as logged):")
-    print(_scenario_text(scen))
+    print(_text(scen, _SCENARIO_COLUMNS))
     if turns.height:
         print("\nsafety per controller, gain set and turn angle (from the legs):")
-        print(_turn_safety_text(turn_safety))
+        print(_text(turn_safety, _TURN_SAFETY_COLUMNS))
     print("\nsafety per controller, gain set and scenario (metrics per run, as logged):")
-    print(_scenario_safety_text(scen_safety))
+    print(_text(scen_safety, _SCENARIO_SAFETY_COLUMNS))
     print(
         f"\nwrote {base}.turns.parquet, {base}.scenarios.parquet, {base}.safety-turns.parquet, "
         f"{base}.safety-scenarios.parquet, {base}.md"
