@@ -334,6 +334,22 @@ class Key:
         parser.add_argument(*flags, **options)
 
 
+def switch(name: str, help: str, **options: Any) -> Key:
+    """A flag that is a switch (``--name``: True, else False), not a key of a file."""
+    return Key(help, name=name, action="store_true", default=False, file=False, **options)
+
+
+def check_applies(given: object, dests: Iterable[str], owner: str, chosen: str = "") -> None:
+    """ValueError if a flag of ``dests`` is given (not None as an attribute of ``given``):
+    it applies only to ``owner`` (``--spec applies only to --scenario random, not to
+    --scenario turn``), not to what was ``chosen``."""
+    flags = [f"--{d.replace('_', '-')}" for d in dests if getattr(given, d) is not None]
+    if flags:
+        verb = "applies" if len(flags) == 1 else "apply"
+        but = f", not to {chosen}" if chosen else ""
+        raise ValueError(f"{', '.join(flags)} {verb} only to {owner}{but}")
+
+
 def key(default: Any = dataclasses.MISSING, help: str = "", **options: Any) -> Any:
     """A field of a :class:`Keys` class: None unless given, its :class:`Key` in the metadata
     (``like=KEY``: that key, with the options given changed)."""
@@ -492,10 +508,6 @@ class Keys:
         """The key's value: given, or its default."""
         given = getattr(self, dest)
         return _defaults(type(self))[dest] if given is None else given
-
-    def given(self, names: Mapping[str, str]) -> list[str]:
-        """The flags (values of ``names``) of the keys (dests, the keys of ``names``) given."""
-        return [flag for dest, flag in names.items() if getattr(self, dest) is not None]
 
 
 @functools.cache

@@ -32,7 +32,7 @@ import polars as pl
 
 from wpsim import analysis, configfile
 from wpsim.commands import _common
-from wpsim.configfile import Key
+from wpsim.configfile import Key, switch
 from wpsim.logs import shards
 from wpsim.textformat import text_table
 
@@ -56,12 +56,10 @@ FLAGS: tuple[Key, ...] = (
         name="out",
         metavar="DIR",
     ),
-    Key(
+    switch(
+        "recover",
         "read logs without a footer (a killed sweep, a truncated copy) up to their last "
         "complete chunk (always on for .partial files)",
-        name="recover",
-        action="store_true",
-        default=False,
     ),
     Key(
         f"turn-angle bin width, degrees (default {analysis.BIN_WIDTH:g})",

@@ -19,7 +19,7 @@ import polars as pl
 
 from wpsim import configfile, defaults
 from wpsim.commands import _common
-from wpsim.configfile import Key
+from wpsim.configfile import Key, switch
 from wpsim.paper import (
     CONTROLLERS,
     METRICS,
@@ -69,14 +69,9 @@ FLAGS: tuple[Key, ...] = (
         metavar="N",
         name="perturbations",
     ),
-    Key("print one JSON object", name="json", action="store_true", default=False, exclusive="to"),
-    Key("print Markdown", name="markdown", action="store_true", default=False, exclusive="to"),
-    Key(
-        "exit with status 1 if the paper's conclusion does not hold on the means",
-        name="check",
-        action="store_true",
-        default=False,
-    ),
+    switch("json", "print one JSON object", exclusive="to"),
+    switch("markdown", "print Markdown", exclusive="to"),
+    switch("check", "exit with status 1 if the paper's conclusion does not hold on the means"),
 )
 
 

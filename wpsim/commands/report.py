@@ -19,7 +19,7 @@ import time
 
 from wpsim import configfile
 from wpsim.commands import _common
-from wpsim.configfile import Key
+from wpsim.configfile import Key, switch
 from wpsim.progress import Progress
 
 #: The report's sections, as ``wpsim report --help`` names them: the modules of
@@ -67,12 +67,7 @@ FLAGS: tuple[Key, ...] = (
         name="performance",
         metavar="DIR",
     ),
-    Key(
-        "no progress messages (they go to a terminal only)",
-        name="quiet",
-        action="store_true",
-        default=False,
-    ),
+    switch("quiet", "no progress messages (they go to a terminal only)"),
 )
 
 

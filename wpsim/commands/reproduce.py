@@ -25,7 +25,7 @@ import sys
 
 from wpsim import commands, configfile, distributed, mainjob
 from wpsim.commands import _common
-from wpsim.configfile import Key
+from wpsim.configfile import Key, switch
 from wpsim.options import PROGRESS
 from wpsim.progress import Progress
 
@@ -66,12 +66,7 @@ FLAGS: tuple[Key, ...] = (
         name="only",
         metavar="STEP[,STEP...]",
     ),
-    Key(
-        "print the steps' commands in file order and run nothing",
-        name="dry-run",
-        action="store_true",
-        default=False,
-    ),
+    switch("dry-run", "print the steps' commands in file order and run nothing"),
     PROGRESS,
 )
 

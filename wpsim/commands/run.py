@@ -45,7 +45,7 @@ import numpy as np
 from wpsim import configfile, defaults, paths
 from wpsim._types import F64
 from wpsim.commands import _common
-from wpsim.configfile import Key
+from wpsim.configfile import Key, switch
 from wpsim.controllers import BUILTIN, Controller, get
 from wpsim.errors import Pose
 from wpsim.metrics import METRIC_COLUMNS
@@ -168,9 +168,7 @@ FLAGS: tuple[Key, ...] = (
         "(time_outside_corridor, distance_outside_corridor), mm "
         f"(default {CORRIDOR.default:g})",
     ),
-    Key(
-        "print one JSON object instead of a table", name="json", action="store_true", default=False
-    ),
+    switch("json", "print one JSON object instead of a table"),
 )
 
 
@@ -203,42 +201,25 @@ def realism_record(realism: Realism) -> dict[str, object]:
     return out
 
 
-_TURN_FLAGS = {"turn_deg": "--turn-deg", "leg": "--leg"}
-_RANDOM_FLAGS = {
-    "seed": "--seed",
-    "spec": "--spec",
-    "n_waypoints": "--n-waypoints",
-    "segment_length": "--segment-length",
-    "turn_range": "--turn-range",
-}
-
-
-def _reject(args: argparse.Namespace, flags: dict[str, str], owner: str, chosen: str) -> None:
-    """UsageError if any of ``flags`` (dest -> flag), which belong to ``owner``, was given."""
-    given = [flag for dest, flag in flags.items() if getattr(args, dest) is not None]
-    if given:
-        verb = "applies" if len(given) == 1 else "apply"
-        raise _common.UsageError(f"{', '.join(given)} {verb} only to {owner}, not to {chosen}")
+_TURN_FLAGS = ("turn_deg", "leg")
+_RANDOM_FLAGS = ("seed", "spec", "n_waypoints", "segment_length", "turn_range")
 
 
 def path_from_args(args: argparse.Namespace) -> Polyline:
     """The polyline of ``--scenario`` / ``--waypoints``, validated (raises before simulating)."""
-    turn, rand = "--scenario turn", "--scenario random"
+    scenario = args.scenario or "turn"
+    chosen = f"--scenario {scenario}" if args.waypoints is None else "--waypoints"
+    if chosen != "--scenario turn":
+        configfile.check_applies(args, _TURN_FLAGS, "--scenario turn", chosen)
+    if chosen != "--scenario random":
+        configfile.check_applies(args, _RANDOM_FLAGS, "--scenario random", chosen)
     if args.waypoints is not None:
-        _reject(args, _TURN_FLAGS, turn, "--waypoints")
-        _reject(args, _RANDOM_FLAGS, rand, "--waypoints")
         file = args.waypoints
         if not os.path.exists(file):
             raise _common.UsageError(f"--waypoints: file {file!r} does not exist")
         if os.path.isdir(file):
             raise _common.UsageError(f"--waypoints: {file!r} is a directory, expected a CSV file")
         return paths.read_waypoints_csv(file)
-    scenario = args.scenario or "turn"
-    chosen = f"--scenario {scenario}"
-    if scenario != "turn":
-        _reject(args, _TURN_FLAGS, turn, chosen)
-    if scenario != "random":
-        _reject(args, _RANDOM_FLAGS, rand, chosen)
     if scenario == "turn":
         turn_deg = DEFAULT_TURN_DEG if args.turn_deg is None else args.turn_deg
         leg = defaults.TURN_LEG if args.leg is None else args.leg

@@ -41,7 +41,7 @@ import sys
 
 from wpsim import configfile
 from wpsim.commands import _common
-from wpsim.configfile import Key
+from wpsim.configfile import Key, switch
 from wpsim.options import PROGRESS, in_group
 from wpsim.progress import Progress
 from wpsim.sweep import SweepConfig, SweepKeys, run_sweep
@@ -76,14 +76,7 @@ _FLAGS_ONLY = {
         ),
     ),
     "zstd_level": (
-        Key(
-            "overwrite <out>.partial left by an interrupted sweep",
-            name="force",
-            dest="force",
-            action="store_true",
-            group="output",
-            file=False,
-        ),
+        switch("force", "overwrite <out>.partial left by an interrupted sweep", group="output"),
         *in_group((PROGRESS,), "output"),
     ),
 }

@@ -56,7 +56,7 @@ import sys
 
 from wpsim import configfile
 from wpsim.commands import _common
-from wpsim.configfile import Key
+from wpsim.configfile import Key, switch
 from wpsim.options import PROGRESS, in_group
 from wpsim.progress import Progress
 from wpsim.textformat import text_table
@@ -124,12 +124,10 @@ _FILE = Key(
 #: The flags that are not keys of a tuning file, after the key they follow in ``--help``.
 _FLAGS_ONLY = {
     "controller": (
-        Key(
+        switch(
+            "compare",
             "tune both paper controllers (new, standard) and compare their fronts as Fig. 5 "
             "does: hypervolume in a common normalisation and distance to the origin",
-            name="compare",
-            dest="compare",
-            action="store_true",
             group="what to tune",
         ),
     ),
@@ -160,14 +158,8 @@ _FLAGS_ONLY = {
         ),
     ),
     "out": (
-        Key("write no files", name="no-log", dest="no_log", action="store_true", group="output"),
-        Key(
-            "print JSON instead of text",
-            name="json",
-            dest="json",
-            action="store_true",
-            group="output",
-        ),
+        switch("no-log", "write no files", group="output"),
+        switch("json", "print JSON instead of text", group="output"),
         Key(
             "print at most N rows of each front, spread evenly, plus A (default: all)",
             lambda v: configfile.whole(v, 2),

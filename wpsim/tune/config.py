@@ -364,14 +364,8 @@ def _at_least(minimum: int) -> Callable[[object], int]:
 
 _WHAT, _OPTIMISER, _OUT = "what to tune", "optimiser", "output"
 _PATHS = "training and test paths (one of --scenario, --sweep, --waypoints; default the 3pi/4 turn)"
-_TURN_KEYS = {"turn_deg": "--turn-deg", "leg": "--leg"}
-_RANDOM_KEYS = {
-    "path_seed": "--path-seed",
-    "spec": "--spec",
-    "n_waypoints": "--n-waypoints",
-    "segment_length": "--segment-length",
-    "turn_range": "--turn-range",
-}
+_TURN_KEYS = ("turn_deg", "leg")
+_RANDOM_KEYS = ("path_seed", "spec", "n_waypoints", "segment_length", "turn_range")
 _SPEC, _N_WAYPOINTS, _SEGMENT_LENGTH, _TURN_RANGE = in_group(SPEC_KEYS, _PATHS)
 _WORKERS, _SCHEDULER = engine_keys("swarm's evaluations (split over the workers each iteration)")
 
@@ -608,18 +602,10 @@ class TuneKeys(configfile.Keys):
 
     def _config(self) -> TuneConfig:
         scenario = self._scenario()
-        random_used = scenario == "random" or self.test_paths is not None
-        if scenario != "turn" and self.given(_TURN_KEYS):
-            flags = self.given(_TURN_KEYS)
-            raise ValueError(
-                f"{', '.join(flags)} {_verb(flags)} only to --scenario turn, "
-                f"not to {_chosen(scenario)}"
-            )
-        if not random_used and self.given(_RANDOM_KEYS):
-            flags = self.given(_RANDOM_KEYS)
-            raise ValueError(
-                f"{', '.join(flags)} {_verb(flags)} only to --scenario random or --test-paths"
-            )
+        if scenario != "turn":
+            configfile.check_applies(self, _TURN_KEYS, "--scenario turn", _chosen(scenario))
+        if scenario != "random" and self.test_paths is None:
+            configfile.check_applies(self, _RANDOM_KEYS, "--scenario random or --test-paths")
         if scenario != "random" and self.n_paths is not None:
             raise ValueError(
                 f"--n-paths only applies to --scenario random, not to {_chosen(scenario)}"
@@ -740,10 +726,6 @@ class TuneKeys(configfile.Keys):
         )
         seed = self.path_seed or 0
         return f"random ({q} {self.spec or 'sharp'} polylines, path seed {seed})", train
-
-
-def _verb(flags: list[str]) -> str:
-    return "applies" if len(flags) == 1 else "apply"
 
 
 def _chosen(scenario: str) -> str:
