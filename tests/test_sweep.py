@@ -527,3 +527,23 @@ def test_the_cost_of_a_box_bounds_its_runs(tmp_path: Path) -> None:
     result = run_sweep(config, tmp_path / "box.mcap")
     assert result.runs == cost.runs
     assert result.robot_steps <= cost.robot_steps
+
+
+def test_a_description_is_recorded_in_the_log(tmp_path: Path) -> None:
+    """``description`` (key and flag) is recorded with the configuration, and only when given:
+    the configuration a log records of a sweep without one is what it was before the key."""
+    from wpsim.sweep import provenance
+
+    file = tmp_path / "d.toml"
+    file.write_text('scenarios = "turn-90"\ncontrollers = "new"\ndescription = "one turn"\n')
+    config = SweepConfig.from_toml(file)
+    assert config.description == "one turn"
+    assert 'description = "one turn"' in provenance(config)["config_toml"]
+    assert json.loads(provenance(config)["config_json"])["description"] == "one turn"
+    again = tmp_path / "again.toml"
+    again.write_text(config.to_toml())
+    assert SweepConfig.from_toml(again) == config
+    assert load_config(str(file), ["--description", "two"]).description == "two"
+    plain = load_config(str(SWEEPS / "paper.toml"))
+    assert plain.description == ""
+    assert "description" not in provenance(plain)["config_toml"]

@@ -111,6 +111,14 @@ class SweepConfig(SweepPlan):
     name: str = option(
         "sweep", "sweep name (default: the sweep file's stem, else 'sweep')", group=_OUT
     )
+    description: str = option(
+        "",
+        "what the sweep is for, in a sentence; the log records it with the configuration "
+        "(default none)",
+        metavar="TEXT",
+        group=_OUT,
+        record="changed",
+    )
     trace: str = option(
         "full",
         "the per-step trace logged: every step (full, the default; --trace alone), every K-th "
