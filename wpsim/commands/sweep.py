@@ -1,5 +1,5 @@
 """``wpsim sweep``: simulate scenarios × controllers × gains (× seeds, legs, dts, tolerances,
-heading offsets) and log every run to one MCAP file.
+heading offsets, robot models) and log every run to one MCAP file.
 
 Examples::
 
@@ -7,28 +7,11 @@ Examples::
     wpsim sweep data/sweeps/random-sharp.toml --seeds 0:200 --out /tmp/quick.mcap
     wpsim sweep --scenarios turn-135 --controllers new --gains new=1.51,45.84 --gains new=2,40
 
-A sweep file is TOML whose keys are the long flags without the dashes in front (``t-max = 60``,
-``batch-size = 4096``, ``trace = false``; every flag but ``--force`` and ``--progress``); lists
-are TOML arrays or comma-separated strings, and ``gains`` is a table of controller = one gain list
-or a list of them. :meth:`wpsim.sweep.SweepConfig.from_toml` reads it. A flag given on the command
-line overrides the file's value (``--controllers`` also drops the file's gains and tuning
-summaries of the controllers it leaves out). The log is written as ``<out>.partial`` and renamed
-to ``<out>`` once complete; an interrupted sweep leaves ``<out>.partial``, which ``wpsim aggregate
---recover`` reads.
-
-Where it runs (:mod:`wpsim.distributed`): with no flag, this machine, the fastest way (in this
-process for one ``.mcap`` file; for a shard directory, a local Dask cluster of one worker per
-core when sharing the logging pays for starting it); ``--workers N``, a local Dask cluster of N
-worker processes; ``--scheduler ADDRESS``, an existing Dask cluster. A sweep on a cluster
-writes a shard directory (``--out DIR``: one MCAP shard per task, each crash-safe as one file
-is, and ``manifest.json``; :mod:`wpsim.logs.shards`), which must be on a filesystem every
-worker mounts at the same path; ``--out FILE.mcap`` with a cluster is refused (one file has
-one writer). ``wpsim aggregate DIR`` and ``wpsim report ... DIR`` read it as one sweep; runs,
-numbers and tables are the same as in-process, bit for bit.
-
-Before anything runs, the sweep's cost is estimated from the config (runs, robot-steps, log
-bytes, memory; :mod:`wpsim.budget`); a sweep that would exhaust the machine is refused unless
-``--allow-large`` is given (key ``allow-large = true``).
+The flags are the keys of :class:`wpsim.sweep.SweepConfig` (a sweep file's keys), with
+``--force``, ``--progress`` and ``--no-trace``; a flag overrides the file's key
+(:meth:`wpsim.sweep.SweepKeys.merged`). Sweep files, the log (written as ``<out>.partial``,
+renamed when complete) and the cost estimate (``--allow-large``): docs/logs.md; where it runs
+(``--workers``, ``--scheduler``, a shard directory): docs/cluster.md.
 """
 
 from __future__ import annotations

@@ -22,29 +22,11 @@ Examples::
 
 Minimises eq. 12 (mean cross-track error, mm) and eq. 13 (mean velocity error, mm/s) over the
 gain box (default: the controller's ``gain_bounds``, Table I), by default on the paper's 3π/4
-turn. Prints the Pareto front, point A (least mean square of the min-max normalised objectives)
-and A re-measured over more start headings (and on ``--test-paths`` held-out random polylines),
-beside the controller's default gains (the paper's A for the built-in laws). Writes
-``tune-<controller>-seed<seed>.json`` (summary) and ``.mcap`` (every evaluation, the front, A)
-into ``--out``.
-
-A tuning file (TOML) describes one tuning; its keys are the long flags without the dashes (all
-but ``--compare``, ``--compare-algorithms``, ``--seeds``, ``--json``, ``--rows``, ``--no-log`` and
-``--progress``, which only repeat the tuning or shape the output), e.g.::
-
-    controller = "standard"
-    scenario = "random"
-    n-paths = 8
-    path-seed = 1000
-    evaluations = 2000
-    particles = 200
-    test-paths = 64
-    bounds = "0:50,0:50,0:50"       # or [[0, 50], [0, 50], [0, 50]]
-    out = "data/runs/peers"
-
-(:mod:`wpsim.tune.config` lists every key.) A flag overrides the file's key. Before the first
-simulation the tuning's cost is estimated (runs, robot-steps, memory; :mod:`wpsim.budget`); one
-that would exhaust the machine is refused unless ``--allow-large`` is given.
+turn; prints the Pareto front and point A, re-measured; writes a JSON summary and an MCAP log
+into ``--out``. The flags are the keys of :class:`wpsim.tune.config.TuneKeys` (a tuning file's
+keys; a flag overrides the file's), with ``--compare``, ``--compare-algorithms``, ``--seeds``,
+``--json``, ``--rows``, ``--no-log`` and ``--progress``, which repeat the tuning or shape the
+output. Tuning files, the output and the cost estimate (``--allow-large``): docs/tuning.md.
 """
 
 from __future__ import annotations
