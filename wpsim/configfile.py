@@ -504,6 +504,11 @@ class Keys:
                 values.update({m: getattr(over, m) for m in members})
         return type(self)(**values)
 
+    @classmethod
+    def defaults(cls) -> dict[str, Any]:
+        """The value of each key (by dest) when it is not given."""
+        return dict(_defaults(cls))
+
     def value(self, dest: str) -> Any:
         """The key's value: given, or its default."""
         given = getattr(self, dest)

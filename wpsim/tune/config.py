@@ -139,197 +139,6 @@ def tuning_cost(
     return budget.Cost("tuning", runs, steps, log, memory, lanes)
 
 
-@dataclass(frozen=True, slots=True)
-class TuneConfig:
-    """What to tune, on what, and how.
-
-    Attributes:
-        controller: a built-in name ("standard", "new", …) or an import path "module:Class".
-        evaluations: objective evaluations (gain vectors tried), >= 1; the paper used 5 000.
-        seed: optimiser seed, >= 0.
-        n_particles: swarm size P (evaluations per iteration).
-        archive_size: capacity of the front (non-dominated archive).
-        algorithm: "smpso" (default), "omopso", "mopso" or "random" (a key of
-            :data:`wpsim.tune.mopso.ALGORITHMS`).
-        bounds: K (low, high) gain ranges; None for the controller's ``gain_bounds`` (Table I).
-        paths: the Q training polylines, mm (default: the paper's 3π/4 turn, 500 mm legs).
-        test_paths: held-out polylines on which point A is measured after tuning.
-        scenario: a label for the training set (for reports and logs).
-        robot: robot parameters.
-        settings: dt (s), tolerance (mm), integrator, and t_max (s; None for
-            :func:`tune_t_max`).
-        replicates: R, start-heading replicates averaged in every evaluation (chattering).
-        robot_model: the robot model the gains are tuned under (:mod:`wpsim.realism`; its
-            ``noise_seed`` seeds the noise); A and the default gains are re-measured under it.
-        noise_replicates: M, runs per (path, start heading) with different noise ids, averaged
-            in every evaluation (:class:`wpsim.tune.objective.TuningObjective`); > 1 only for a
-            model with noise.
-        validation_replicates: replicates used to re-measure A and the reference gains.
-        require_arrival: NaN objectives for gains any of whose runs does not arrive.
-        normalisation: how point A is chosen (:mod:`wpsim.tune.select`).
-        out: directory of the summary and log (:meth:`wpsim.tune.run.TuneResult.write`).
-        allow_large: start even if :meth:`cost` passes a limit of :class:`wpsim.budget.Limits`.
-        workers, scheduler: where the evaluations run (:attr:`engine`): a local Dask cluster
-            of ``workers`` processes or the cluster at ``scheduler``; neither: this process.
-
-    ``out``, ``allow_large``, ``workers`` and ``scheduler`` say where and whether to run, not
-    what: :meth:`to_dict` (the log's record of the tuning) leaves them out.
-    """
-
-    controller: str = "new"
-    evaluations: int = 5000
-    seed: int = 0
-    n_particles: int = DEFAULT_PARTICLES
-    archive_size: int = 100
-    algorithm: str = DEFAULT_ALGORITHM
-    bounds: tuple[tuple[float, float], ...] | None = None
-    paths: tuple[Polyline, ...] = field(default_factory=lambda: (_paths.turn(135.0),))
-    test_paths: tuple[Polyline, ...] = ()
-    scenario: str = "turn-135"
-    robot: Robot = PAPER
-    settings: SimSettings = field(default_factory=SimSettings)
-    replicates: int = 1
-    validation_replicates: int = DEFAULT_VALIDATION_REPLICATES
-    require_arrival: bool = True
-    normalisation: str = "minmax"
-    robot_model: Realism = IDEAL
-    noise_replicates: int = 1
-    out: str = DEFAULT_OUT
-    allow_large: bool = False
-    workers: int | None = None
-    scheduler: str | None = None
-
-    @property
-    def engine(self) -> distributed.Engine:
-        """Where the swarm's evaluations run (:mod:`wpsim.distributed`)."""
-        return distributed.Engine(workers=self.workers, scheduler=self.scheduler)
-
-    @classmethod
-    def from_toml(cls, path: str | os.PathLike[str]) -> TuneConfig:
-        """The tuning of the tuning file ``path`` (module docstring). Raises ValueError for a
-        missing or malformed file, an unknown key (listing the keys) or a bad value."""
-        return TuneKeys.from_toml(path).config()
-
-    def resolve(self) -> tuple[Controller, F64, F64, SimSettings]:
-        """Check everything before any work; the controller, (K,) lower and upper bounds, and
-        the settings with t_max filled in. Raises ValueError naming the problem, and
-        :class:`wpsim.budget.TooLarge` if :meth:`cost` passes a limit (unless
-        ``allow_large``)."""
-        _check_int("evaluations", self.evaluations, 1)
-        _check_int("seed", self.seed, 0)
-        _check_int("n_particles", self.n_particles, 1)
-        _check_int("archive_size", self.archive_size, 1)
-        _check_int("replicates", self.replicates, 1)
-        _check_int("validation_replicates", self.validation_replicates, 1)
-        self.engine  # noqa: B018 (checks workers and scheduler)
-        _check_int("noise_replicates", self.noise_replicates, 1)
-        if not isinstance(self.robot_model, Realism):
-            raise ValueError(
-                "robot_model must be a wpsim.realism.Realism, got "
-                f"{type(self.robot_model).__name__}"
-            )
-        if self.noise_replicates > 1 and not self.robot_model.has_noise:
-            raise ValueError(
-                f"noise_replicates {self.noise_replicates} needs a robot model with noise "
-                f"(e.g. --robot-model realistic); the {self.robot_model.label} model draws none"
-            )
-        self.robot_model.timing(self.settings.dt)
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(
-                f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
-            )
-        if self.normalisation not in NORMALISATIONS:
-            raise ValueError(
-                f"unknown normalisation {self.normalisation!r}; choose one of "
-                f"{', '.join(NORMALISATIONS)}"
-            )
-        if not self.paths:
-            raise ValueError("the training set needs at least one polyline")
-        controller = get(self.controller)
-        if not self.robot_model.is_ideal:
-            from wpsim.controllers import compiled_law
-
-            if compiled_law(controller) is None:
-                raise ValueError(
-                    f"robot model {self.robot_model.label}: controller {controller.name!r} has "
-                    "no compiled law (only the fused kernel simulates other robot models)"
-                )
-        names = tuple(controller.gain_names)
-        bounds = controller.gain_bounds if self.bounds is None else self.bounds
-        if len(bounds) != len(names):
-            raise ValueError(
-                f"bounds: controller {controller.name!r} has {len(names)} gains "
-                f"({', '.join(names)}), got {len(bounds)} ranges"
-            )
-        lo = np.empty(len(names))
-        hi = np.empty(len(names))
-        for j, (name, pair) in enumerate(zip(names, bounds, strict=True)):
-            if len(pair) != 2:
-                raise ValueError(f"bounds: gain {name}: expected (low, high), got {pair!r}")
-            a, b = float(pair[0]), float(pair[1])
-            if not (math.isfinite(a) and math.isfinite(b)):
-                raise ValueError(f"bounds: gain {name}: must be finite, got {a:g}:{b:g}")
-            if not a < b:
-                raise ValueError(f"bounds: gain {name}: low must be below high, got {a:g}:{b:g}")
-            lo[j], hi[j] = a, b
-        settings = self.settings
-        if settings.t_max is None:
-            settings = dataclasses.replace(settings, t_max=tune_t_max(self.paths, self.robot))
-        self.cost().check(allowed=self.allow_large)
-        return controller, lo, hi, settings
-
-    def cost(self) -> budget.Cost:
-        """What the tuning would cost, estimated from the configuration (:func:`tuning_cost`)."""
-        return tuning_cost(
-            evaluations=self.evaluations,
-            n_particles=self.n_particles,
-            n_gains=len(get(self.controller).gain_names),
-            replicates=self.replicates * self.noise_replicates,
-            validation_replicates=self.validation_replicates * self.noise_replicates,
-            n_train=len(self.paths),
-            n_test=len(self.test_paths),
-            longest=max(p.length for p in self.paths),
-            dt=self.settings.dt,
-            t_max=self.settings.t_max,
-            v_ref=self.robot.v_ref,
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able description (polylines as waypoint lists, mm). The robot model and the
-        noise replicates are in it when they are not the ideal model's single run (so an ideal
-        tuning's record is what it always was)."""
-        out = {
-            "controller": self.controller,
-            "evaluations": self.evaluations,
-            "seed": self.seed,
-            "n_particles": self.n_particles,
-            "archive_size": self.archive_size,
-            "algorithm": self.algorithm,
-            "bounds": None if self.bounds is None else [list(b) for b in self.bounds],
-            "scenario": self.scenario,
-            "paths": [_path_dict(p) for p in self.paths],
-            "test_paths": [_path_dict(p) for p in self.test_paths],
-            "robot": dataclasses.asdict(self.robot),
-            "settings": dataclasses.asdict(self.settings),
-            "replicates": self.replicates,
-            "validation_replicates": self.validation_replicates,
-            "require_arrival": self.require_arrival,
-            "normalisation": self.normalisation,
-        }
-        if not self.robot_model.is_ideal or self.noise_replicates > 1:
-            model = {"name": self.robot_model.label, **self.robot_model.to_dict()}
-            out["robot_model"] = {
-                k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                for k, v in model.items()
-            }
-            out["noise_replicates"] = self.noise_replicates
-        return out
-
-
-def _path_dict(p: Polyline) -> dict[str, Any]:
-    return {"name": p.name, "waypoints": p.waypoints.tolist()}
-
-
 # --------------------------------------------------------------------------- the tuning file
 
 
@@ -726,6 +535,202 @@ class TuneKeys(configfile.Keys):
         )
         seed = self.path_seed or 0
         return f"random ({q} {self.spec or 'sharp'} polylines, path seed {seed})", train
+
+
+#: The value of each key of a tuning file when it is not given.
+_DEFAULT = TuneKeys.defaults()
+
+
+@dataclass(frozen=True, slots=True)
+class TuneConfig:
+    """What to tune, on what, and how (built from :class:`TuneKeys`, whose declarations give the
+    defaults).
+
+    Attributes:
+        controller: a built-in name ("standard", "new", …) or an import path "module:Class".
+        evaluations: objective evaluations (gain vectors tried), >= 1; the paper used 5 000.
+        seed: optimiser seed, >= 0.
+        n_particles: swarm size P (evaluations per iteration).
+        archive_size: capacity of the front (non-dominated archive).
+        algorithm: "smpso" (default), "omopso", "mopso" or "random" (a key of
+            :data:`wpsim.tune.mopso.ALGORITHMS`).
+        bounds: K (low, high) gain ranges; None for the controller's ``gain_bounds`` (Table I).
+        paths: the Q training polylines, mm (default: the paper's 3π/4 turn, 500 mm legs).
+        test_paths: held-out polylines on which point A is measured after tuning.
+        scenario: a label for the training set (for reports and logs).
+        robot: robot parameters.
+        settings: dt (s), tolerance (mm), integrator, and t_max (s; None for
+            :func:`tune_t_max`).
+        replicates: R, start-heading replicates averaged in every evaluation (chattering).
+        robot_model: the robot model the gains are tuned under (:mod:`wpsim.realism`; its
+            ``noise_seed`` seeds the noise); A and the default gains are re-measured under it.
+        noise_replicates: M, runs per (path, start heading) with different noise ids, averaged
+            in every evaluation (:class:`wpsim.tune.objective.TuningObjective`); > 1 only for a
+            model with noise.
+        validation_replicates: replicates used to re-measure A and the reference gains.
+        require_arrival: NaN objectives for gains any of whose runs does not arrive.
+        normalisation: how point A is chosen (:mod:`wpsim.tune.select`).
+        out: directory of the summary and log (:meth:`wpsim.tune.run.TuneResult.write`).
+        allow_large: start even if :meth:`cost` passes a limit of :class:`wpsim.budget.Limits`.
+        workers, scheduler: where the evaluations run (:attr:`engine`): a local Dask cluster
+            of ``workers`` processes or the cluster at ``scheduler``; neither: this process.
+
+    ``out``, ``allow_large``, ``workers`` and ``scheduler`` say where and whether to run, not
+    what: :meth:`to_dict` (the log's record of the tuning) leaves them out.
+    """
+
+    controller: str = _DEFAULT["controller"]
+    evaluations: int = _DEFAULT["evaluations"]
+    seed: int = _DEFAULT["seed"]
+    n_particles: int = _DEFAULT["particles"]
+    archive_size: int = _DEFAULT["archive"]
+    algorithm: str = _DEFAULT["algorithm"]
+    bounds: tuple[tuple[float, float], ...] | None = None
+    paths: tuple[Polyline, ...] = field(default_factory=lambda: (_paths.turn(DEFAULT_TURN_DEG),))
+    test_paths: tuple[Polyline, ...] = ()
+    scenario: str = f"turn-{DEFAULT_TURN_DEG:g}"
+    robot: Robot = PAPER
+    settings: SimSettings = field(default_factory=SimSettings)
+    replicates: int = _DEFAULT["replicates"]
+    validation_replicates: int = _DEFAULT["validation_replicates"]
+    require_arrival: bool = not _DEFAULT["allow_timeouts"]
+    normalisation: str = _DEFAULT["normalisation"]
+    robot_model: Realism = IDEAL
+    noise_replicates: int = _DEFAULT["noise_replicates"]
+    out: str = _DEFAULT["out"]
+    allow_large: bool = False
+    workers: int | None = None
+    scheduler: str | None = None
+
+    @property
+    def engine(self) -> distributed.Engine:
+        """Where the swarm's evaluations run (:mod:`wpsim.distributed`)."""
+        return distributed.Engine(workers=self.workers, scheduler=self.scheduler)
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike[str]) -> TuneConfig:
+        """The tuning of the tuning file ``path`` (module docstring). Raises ValueError for a
+        missing or malformed file, an unknown key (listing the keys) or a bad value."""
+        return TuneKeys.from_toml(path).config()
+
+    def resolve(self) -> tuple[Controller, F64, F64, SimSettings]:
+        """Check everything before any work; the controller, (K,) lower and upper bounds, and
+        the settings with t_max filled in. Raises ValueError naming the problem, and
+        :class:`wpsim.budget.TooLarge` if :meth:`cost` passes a limit (unless
+        ``allow_large``)."""
+        _check_int("evaluations", self.evaluations, 1)
+        _check_int("seed", self.seed, 0)
+        _check_int("n_particles", self.n_particles, 1)
+        _check_int("archive_size", self.archive_size, 1)
+        _check_int("replicates", self.replicates, 1)
+        _check_int("validation_replicates", self.validation_replicates, 1)
+        self.engine  # noqa: B018 (checks workers and scheduler)
+        _check_int("noise_replicates", self.noise_replicates, 1)
+        if not isinstance(self.robot_model, Realism):
+            raise ValueError(
+                "robot_model must be a wpsim.realism.Realism, got "
+                f"{type(self.robot_model).__name__}"
+            )
+        if self.noise_replicates > 1 and not self.robot_model.has_noise:
+            raise ValueError(
+                f"noise_replicates {self.noise_replicates} needs a robot model with noise "
+                f"(e.g. --robot-model realistic); the {self.robot_model.label} model draws none"
+            )
+        self.robot_model.timing(self.settings.dt)
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(
+                f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
+            )
+        if self.normalisation not in NORMALISATIONS:
+            raise ValueError(
+                f"unknown normalisation {self.normalisation!r}; choose one of "
+                f"{', '.join(NORMALISATIONS)}"
+            )
+        if not self.paths:
+            raise ValueError("the training set needs at least one polyline")
+        controller = get(self.controller)
+        if not self.robot_model.is_ideal:
+            from wpsim.controllers import compiled_law
+
+            if compiled_law(controller) is None:
+                raise ValueError(
+                    f"robot model {self.robot_model.label}: controller {controller.name!r} has "
+                    "no compiled law (only the fused kernel simulates other robot models)"
+                )
+        names = tuple(controller.gain_names)
+        bounds = controller.gain_bounds if self.bounds is None else self.bounds
+        if len(bounds) != len(names):
+            raise ValueError(
+                f"bounds: controller {controller.name!r} has {len(names)} gains "
+                f"({', '.join(names)}), got {len(bounds)} ranges"
+            )
+        lo = np.empty(len(names))
+        hi = np.empty(len(names))
+        for j, (name, pair) in enumerate(zip(names, bounds, strict=True)):
+            if len(pair) != 2:
+                raise ValueError(f"bounds: gain {name}: expected (low, high), got {pair!r}")
+            a, b = float(pair[0]), float(pair[1])
+            if not (math.isfinite(a) and math.isfinite(b)):
+                raise ValueError(f"bounds: gain {name}: must be finite, got {a:g}:{b:g}")
+            if not a < b:
+                raise ValueError(f"bounds: gain {name}: low must be below high, got {a:g}:{b:g}")
+            lo[j], hi[j] = a, b
+        settings = self.settings
+        if settings.t_max is None:
+            settings = dataclasses.replace(settings, t_max=tune_t_max(self.paths, self.robot))
+        self.cost().check(allowed=self.allow_large)
+        return controller, lo, hi, settings
+
+    def cost(self) -> budget.Cost:
+        """What the tuning would cost, estimated from the configuration (:func:`tuning_cost`)."""
+        return tuning_cost(
+            evaluations=self.evaluations,
+            n_particles=self.n_particles,
+            n_gains=len(get(self.controller).gain_names),
+            replicates=self.replicates * self.noise_replicates,
+            validation_replicates=self.validation_replicates * self.noise_replicates,
+            n_train=len(self.paths),
+            n_test=len(self.test_paths),
+            longest=max(p.length for p in self.paths),
+            dt=self.settings.dt,
+            t_max=self.settings.t_max,
+            v_ref=self.robot.v_ref,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description (polylines as waypoint lists, mm). The robot model and the
+        noise replicates are in it when they are not the ideal model's single run (so an ideal
+        tuning's record is what it always was)."""
+        out = {
+            "controller": self.controller,
+            "evaluations": self.evaluations,
+            "seed": self.seed,
+            "n_particles": self.n_particles,
+            "archive_size": self.archive_size,
+            "algorithm": self.algorithm,
+            "bounds": None if self.bounds is None else [list(b) for b in self.bounds],
+            "scenario": self.scenario,
+            "paths": [_path_dict(p) for p in self.paths],
+            "test_paths": [_path_dict(p) for p in self.test_paths],
+            "robot": dataclasses.asdict(self.robot),
+            "settings": dataclasses.asdict(self.settings),
+            "replicates": self.replicates,
+            "validation_replicates": self.validation_replicates,
+            "require_arrival": self.require_arrival,
+            "normalisation": self.normalisation,
+        }
+        if not self.robot_model.is_ideal or self.noise_replicates > 1:
+            model = {"name": self.robot_model.label, **self.robot_model.to_dict()}
+            out["robot_model"] = {
+                k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in model.items()
+            }
+            out["noise_replicates"] = self.noise_replicates
+        return out
+
+
+def _path_dict(p: Polyline) -> dict[str, Any]:
+    return {"name": p.name, "waypoints": p.waypoints.tolist()}
 
 
 def _chosen(scenario: str) -> str:
