@@ -339,6 +339,11 @@ def switch(name: str, help: str, **options: Any) -> Key:
     return Key(help, name=name, action="store_true", default=False, file=False, **options)
 
 
+def positional(name: str, metavar: str, help: str, nargs: str = "?", default: Any = None) -> Key:
+    """A positional argument (not a key of a file)."""
+    return Key(help, default=default, flags=(name,), nargs=nargs, metavar=metavar, file=False)
+
+
 def check_applies(given: object, dests: Iterable[str], owner: str, chosen: str = "") -> None:
     """ValueError if a flag of ``dests`` is given (not None as an attribute of ``given``):
     it applies only to ``owner`` (``--spec applies only to --scenario random, not to

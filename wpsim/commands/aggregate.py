@@ -32,7 +32,7 @@ import polars as pl
 
 from wpsim import analysis, configfile
 from wpsim.commands import _common
-from wpsim.configfile import Key, switch
+from wpsim.configfile import Key, positional, switch
 from wpsim.logs import shards
 from wpsim.textformat import text_table
 
@@ -44,18 +44,14 @@ DESCRIPTION = (
     "scenario; print them."
 )
 FLAGS: tuple[Key, ...] = (
-    Key(
+    positional(
+        "files",
+        "LOG",
         "sweep logs: .mcap files, shard directories of sharded sweeps, or quoted globs of "
         "shards ('DIR/shard-*.mcap')",
-        flags=("files",),
         nargs="+",
-        metavar="LOG",
     ),
-    Key(
-        "directory for the tables (default: next to the first log)",
-        name="out",
-        metavar="DIR",
-    ),
+    Key("directory for the tables (default: next to the first log)", name="out", metavar="DIR"),
     switch(
         "recover",
         "read logs without a footer (a killed sweep, a truncated copy) up to their last "

@@ -19,7 +19,7 @@ import time
 
 from wpsim import configfile
 from wpsim.commands import _common
-from wpsim.configfile import Key, switch
+from wpsim.configfile import Key, positional, switch
 from wpsim.progress import Progress
 
 #: The report's sections, as ``wpsim report --help`` names them: the modules of
@@ -52,12 +52,12 @@ DESCRIPTION = (
     + ". A section whose logs are not given says which command makes them."
 )
 FLAGS: tuple[Key, ...] = (
-    Key(
+    positional(
+        "logs",
+        "LOG",
         "sweep logs and tuning logs (.mcap; or the .json summary wpsim tune writes beside its "
         "log); a sweep's .partial file is read as recovered",
-        flags=("logs",),
         nargs="+",
-        metavar="LOG",
     ),
     Key("report name: the folder reports/<name>/ (default paper)", default="paper", name="name"),
     Key("write into DIR instead of reports/<name>/", name="out", metavar="DIR"),

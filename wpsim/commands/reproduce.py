@@ -25,7 +25,7 @@ import sys
 
 from wpsim import commands, configfile, distributed, mainjob
 from wpsim.commands import _common
-from wpsim.configfile import Key, switch
+from wpsim.configfile import Key, positional, switch
 from wpsim.options import PROGRESS
 from wpsim.progress import Progress
 
@@ -36,12 +36,11 @@ DESCRIPTION = (
     "step."
 )
 FLAGS: tuple[Key, ...] = (
-    Key(
+    positional(
+        "file",
+        "MAIN.toml",
         f"the main-job file (default {mainjob.DEFAULT_FILE})",
         default=mainjob.DEFAULT_FILE,
-        flags=("file",),
-        nargs="?",
-        metavar="MAIN.toml",
     ),
     Key(
         "steps run at once, on a local Dask cluster (default: the cores of this machine, "

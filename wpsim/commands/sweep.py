@@ -24,7 +24,7 @@ import sys
 
 from wpsim import configfile
 from wpsim.commands import _common
-from wpsim.configfile import Key, switch
+from wpsim.configfile import Key, positional, switch
 from wpsim.options import PROGRESS, in_group
 from wpsim.progress import Progress
 from wpsim.sweep import SweepConfig, SweepKeys, run_sweep
@@ -38,13 +38,7 @@ DESCRIPTION = (
     "override it."
 )
 
-_FILE = Key(
-    "sweep file; its keys are the flags below (without --)",
-    flags=("config",),
-    nargs="?",
-    metavar="SWEEP.toml",
-    file=False,
-)
+_FILE = positional("config", "SWEEP.toml", "sweep file; its keys are the flags below (without --)")
 #: The flags that are not keys of a sweep file, after the key they follow in ``--help``.
 _FLAGS_ONLY = {
     "trace": (

@@ -38,7 +38,7 @@ import sys
 
 from wpsim import configfile
 from wpsim.commands import _common
-from wpsim.configfile import Key, switch
+from wpsim.configfile import Key, positional, switch
 from wpsim.options import PROGRESS, in_group
 from wpsim.progress import Progress
 from wpsim.textformat import text_table
@@ -95,13 +95,11 @@ def _variants(value: object) -> str:
 
 
 _DEFAULT_VARIANTS = ",".join(f"{v.algorithm}:{v.particles}" for v in DEFAULT_VARIANTS)
-_FILE = Key(
+_FILE = positional(
+    "config",
+    "TUNE.toml",
     "tuning file; its keys are the flags below (without --), but for --compare, "
     "--compare-algorithms, --seeds, --json, --rows, --no-log and --progress",
-    flags=("config",),
-    nargs="?",
-    metavar="TUNE.toml",
-    file=False,
 )
 #: The flags that are not keys of a tuning file, after the key they follow in ``--help``.
 _FLAGS_ONLY = {
