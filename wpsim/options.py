@@ -63,32 +63,25 @@ SPEC_KEYS: tuple[Key, ...] = (
     ),
 )
 
+
+def _setting(name: str, help: str, default: float | None = None, metavar: str = "S") -> Key:
+    return Key(help, configfile.positive, default, metavar=metavar, group=SETTINGS, name=name)
+
+
 #: One run's time step, s.
-DT = Key(
-    f"time step, s (default {defaults.DT:g})",
-    configfile.positive,
-    defaults.DT,
-    metavar="S",
-    group=SETTINGS,
-    name="dt",
-)
+DT = _setting("dt", f"time step, s (default {defaults.DT:g})", defaults.DT)
 #: Waypoint tolerance d_T of eq. 11, mm.
-TOLERANCE = Key(
+TOLERANCE = _setting(
+    "tolerance",
     f"waypoint tolerance d_T of eq. 11, mm (default {defaults.TOLERANCE:g})",
-    configfile.positive,
     defaults.TOLERANCE,
-    metavar="MM",
-    group=SETTINGS,
-    name="tolerance",
+    "MM",
 )
 #: Time limit per run, s (None: the simulator's bound).
-T_MAX = Key(
+T_MAX = _setting(
+    "t-max",
     f"time limit per run, s (default {defaults.TIME_FACTOR:g} x path length / v_r + "
     f"{defaults.TIME_SLACK:g} s)",
-    configfile.positive,
-    metavar="S",
-    group=SETTINGS,
-    name="t-max",
 )
 #: The posture update.
 INTEGRATOR = Key(
