@@ -45,6 +45,7 @@ LAYERS: dict[str, int] = {
     "wpsim.textformat": 0,
     "wpsim.trace": 0,
     "wpsim.configfile": 0,
+    "wpsim.options": 0,
     "wpsim.budget": 0,
     # logs
     "wpsim.logs": 1,
