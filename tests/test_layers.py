@@ -214,6 +214,8 @@ def test_subcommands_do_not_import_each_other() -> None:
     subcommand (what the options of several commands share lives there)."""
     crossing = []
     for path in sorted((PACKAGE / "commands").glob("*.py")):
+        if path.name == "__init__.py":  # the parser, which loads every subcommand
+            continue
         module = _module_name(path)
         for line, name in _imports(path.read_text(encoding="utf-8"), module, False):
             sibling = name.startswith("wpsim.commands.") and name != module

@@ -58,7 +58,7 @@ def _needed(job: MainJob, step: Step) -> set[str]:
 
 
 def test_the_main_job_file_is_valid_and_every_step_parses() -> None:
-    job = load(str(MAIN))  # MainJob.from_toml with the subcommands, then the real parser
+    job = load(str(MAIN), COMMANDS, parse_error)  # from_toml, then the real parser
     assert job == MainJob.from_toml(MAIN, commands=COMMANDS)
     assert {s.subcommand for s in job.steps} <= set(COMMANDS)
     for step in job.steps:

@@ -55,7 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
             epilog=getattr(module, "EPILOG", None),
         )
         module.add_arguments(command)
-        command.set_defaults(func=module.run)
+        # what a command that runs other commands (reproduce) needs of the parser, handed in
+        # rather than imported: the parser imports the commands, so they must not import it
+        command.set_defaults(func=module.run, subcommands=COMMANDS, parse_error=parse_error)
     return parser
 
 

@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable, Sequence
 
-from wpsim import commands, configfile, distributed, mainjob
+from wpsim import configfile, distributed, mainjob
 from wpsim.commands import _common
 from wpsim.configfile import Key, positional, switch
 from wpsim.options import PROGRESS
@@ -74,19 +75,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     configfile.add_flags(parser, FLAGS)
 
 
-def load(file: str) -> mainjob.MainJob:
-    """The main job of ``file``, every step's arguments parsed by the real ``wpsim`` parser.
+def load(
+    file: str, subcommands: Sequence[str], parse_error: Callable[[Sequence[str]], str | None]
+) -> mainjob.MainJob:
+    """The main job of ``file``, every step's arguments parsed by the real ``wpsim`` parser
+    (``wpsim.commands.COMMANDS`` and ``parse_error``, which the parser hands each command).
     Raises ValueError/UsageError (exit status 2) naming the file and the step."""
-    job = mainjob.MainJob.from_toml(file, commands=commands.COMMANDS)
+    job = mainjob.MainJob.from_toml(file, commands=tuple(subcommands))
     for step in job.steps:
-        error = commands.parse_error([*step.args, *step.inputs])
+        error = parse_error([*step.args, *step.inputs])
         if error is not None:
             raise _common.UsageError(f"{file}: step {step.name!r}: {error}")
     return job
 
 
 def run(args: argparse.Namespace) -> int:
-    job = load(args.file)
+    job = load(args.file, args.subcommands, args.parse_error)
     only = None
     if args.only is not None:
         only = [name.strip() for name in args.only.split(",") if name.strip()]
