@@ -158,7 +158,7 @@ def test_runner_respects_after_and_logs_every_step(tmp_path: Path) -> None:
     out = io.StringIO()
     bar = _Tty()
     progress = Progress(stream=bar, label="reproduce", unit="steps", min_interval=0.0)
-    result = run(job, jobs=2, out=out, progress=progress)
+    result = run(job, jobs=2, out=out, progress=progress, kernels=())
     assert "3/3 steps" in bar.getvalue()
     assert bar.getvalue().endswith("\n")
     by = {r.name: r for r in result.steps}
@@ -176,7 +176,7 @@ def test_runner_respects_after_and_logs_every_step(tmp_path: Path) -> None:
     assert "done: second in " in text
     # one at a time: file order among the steps ready at the start ("first", "other"), then
     # "second", ready once "first" is done (Dask's priorities: a step ready earlier goes first)
-    serial = run(job, jobs=1, out=io.StringIO())
+    serial = run(job, jobs=1, out=io.StringIO(), kernels=())
     assert [r.name for r in serial.steps] == ["first", "other", "second"]
     assert serial.steps[2].start >= serial.steps[1].end  # one at a time
 
@@ -204,7 +204,7 @@ def test_a_failed_step_stops_the_others_and_exits_1(
     assert not (tmp_path / "logs" / "never.log").exists()
     job = MainJob.from_toml(file)
     with pytest.raises(StepFailed, match="'bad' failed"):
-        run(job, jobs=1, only=["bad"], out=io.StringIO())
+        run(job, jobs=1, only=["bad"], out=io.StringIO(), kernels=())
 
 
 def test_inputs_that_do_not_exist_are_left_out(tmp_path: Path) -> None:
@@ -215,7 +215,7 @@ def test_inputs_that_do_not_exist_are_left_out(tmp_path: Path) -> None:
     assert step.command.endswith("missing.mcap")
     job = MainJob((Step("report", ("report",), inputs=(str(tmp_path / "missing.mcap"),)),))
     with pytest.raises(StepFailed, match="none of its inputs exist"):
-        run(job, jobs=1, out=io.StringIO())
+        run(job, jobs=1, out=io.StringIO(), kernels=())
 
 
 def test_step_api() -> None:

@@ -428,6 +428,7 @@ def run(
     out: TextIO | None = None,
     python: str | None = sys.executable,
     poll: float = 0.05,
+    kernels: Sequence[str] = ("ideal", "realistic"),
 ) -> JobResult:
     """Run the main job's steps (those named in ``only``, or all) as ``python -m wpsim``
     subprocesses on Dask (:mod:`wpsim.distributed`): each step is one task that depends on the
@@ -444,7 +445,10 @@ def run(
     On a failure the other running steps are stopped (SIGTERM, SIGKILL after
     :data:`STOP_GRACE` s), the steps not started are cancelled, the failed step's last lines
     are written to ``out`` and :class:`StepFailed` is raised; an interrupt stops every step.
-    ``progress`` counts steps. Environment of the steps: this one with ``MPLBACKEND=Agg``.
+    ``progress`` counts steps. Before the steps start, on this machine, the built-in
+    controllers' kernels of the robot models ``kernels`` are compiled (or loaded), one process
+    per model at once, so that the steps only load them. Environment of the steps: this one
+    with ``MPLBACKEND=Agg``.
     """
     import uuid
 
@@ -464,8 +468,8 @@ def run(
     began = time.time()
     report = _Report(token, out, progress)
     n_workers = jobs or engine.workers or distributed.cores()
-    if engine.scheduler is None and python is not None:
-        _prepare_kernels(python, out)
+    if engine.scheduler is None and python is not None and kernels:
+        _prepare_kernels(python, out, tuple(kernels))
     local = distributed.Engine(workers=n_workers) if engine.scheduler is None else engine
     with distributed.open_client(local, processes=False, threads_per_worker=n_workers) as client:
         client.subscribe_topic(_TOPIC, report.on_event)
@@ -485,14 +489,10 @@ def run(
     return JobResult(tuple(finished), time.time() - began)
 
 
-#: The robot models whose built-in kernels :func:`run` makes before it fans out.
-KERNEL_MODELS = ("ideal", "realistic")
-
-
-def _prepare_kernels(python: str, out: TextIO) -> None:
-    """Compile (or load) the built-in controllers' kernels of :data:`KERNEL_MODELS`, one process
-    per robot model at once, before the steps start: the steps then load them from the kernel
-    cache instead of each compiling (or waiting on) them. A failure here is the first step's to
+def _prepare_kernels(python: str, out: TextIO, models: tuple[str, ...]) -> None:
+    """Compile (or load) the built-in controllers' kernels of the robot ``models``, one process
+    per model at once, before the steps start: the steps then load them from the kernel cache
+    instead of each compiling (or waiting on) them. A failure here is the first step's to
     report, so it is only noted."""
     t0 = time.perf_counter()
     code = "import sys; from wpsim.sim import prepare_kernels; prepare_kernels(sys.argv[1:])"
@@ -500,9 +500,9 @@ def _prepare_kernels(python: str, out: TextIO) -> None:
         subprocess.Popen(
             [python, "-c", code, m], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
-        for m in KERNEL_MODELS
+        for m in models
     ]
-    failed = [m for m, p in zip(KERNEL_MODELS, procs, strict=True) if p.wait() != 0]
+    failed = [m for m, p in zip(models, procs, strict=True) if p.wait() != 0]
     note = f" ({', '.join(failed)} failed: the steps will say why)" if failed else ""
     out.write(f"kernels ready in {time.perf_counter() - t0:.1f} s{note}\n")
     out.flush()
