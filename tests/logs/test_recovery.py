@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -17,17 +16,17 @@ import pytest
 from wpsim.cli import main
 from wpsim.logs import LogError, open_log, partial_path
 from wpsim.logs.mcapio import open_mcap
+from wpsim.logs.writer import KILL_AFTER_RUNS_ENV
 from wpsim.sweep import SweepConfig, run_sweep
 
-
-def _complete_runs(path: str) -> int:
-    try:
-        return open_log(path, recover=True).n_complete
-    except (LogError, OSError):
-        return 0
+#: The sweep kills itself right after this many runs are in the file (the writer's test hook).
+KILL_AFTER = 20
 
 
 def test_sigkill_mid_sweep_leaves_a_recoverable_partial_file(tmp_path, capsys) -> None:
+    """The sweep SIGKILLs itself (``wpsim.logs.writer.KILL_AFTER_RUNS_ENV``) right after its
+    20th run's metrics reach the OS, in its third batch of 8: a deterministic point, with
+    trace rows, legs and poses of runs in flight written after the last complete run."""
     out = tmp_path / "killed.mcap"
     partial = partial_path(out)
     cmd = [
@@ -38,7 +37,7 @@ def test_sigkill_mid_sweep_leaves_a_recoverable_partial_file(tmp_path, capsys) -
         "--scenarios",
         "random",
         "--seeds",
-        "0:400",
+        "0:64",
         "--controllers",
         "new",
         "--batch-size",
@@ -48,33 +47,20 @@ def test_sigkill_mid_sweep_leaves_a_recoverable_partial_file(tmp_path, capsys) -
         "--out",
         str(out),
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 60
-        while _complete_runs(partial) < 16:  # at least two batches done
-            assert proc.poll() is None, proc.stderr.read().decode()
-            assert time.monotonic() < deadline, "the sweep made no progress"
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stderr.close()
-    assert proc.returncode == -signal.SIGKILL
+    env = {**os.environ, KILL_AFTER_RUNS_ENV: str(KILL_AFTER)}
+    proc = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()[-2000:]
     assert not out.exists(), "the final name appears only once the file is complete"
 
     copy = tmp_path / "copy.mcap"  # the same bytes under a normal name: refused...
     copy.write_bytes(Path(partial).read_bytes())
     with pytest.raises(LogError, match="truncated or unfinished"):
         open_log(copy)
-    assert open_log(copy, recover=True).n_complete >= 16  # ...unless asked to recover
+    assert open_log(copy, recover=True).n_complete == KILL_AFTER  # ...unless asked to recover
     log = open_log(partial)
     assert not log.complete
-    assert log.n_complete >= 16, "whole batches"
-    assert log.n_complete % 8 == 0, "whole batches"
-    assert log.n_runs < 400
+    assert log.n_complete == KILL_AFTER  # every run written before the kill, and no other
+    assert KILL_AFTER < log.n_runs < 64  # the runs of the batch in flight were started
     complete = log.runs.filter(pl.col("complete"))
     # every complete run has its full trace: n + 1 samples
     counts = (

@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import signal
 import threading
 from collections.abc import Sequence
 
@@ -50,6 +51,10 @@ WINDOWS_NAME = "wpsim.runs"
 #: Metadata record listing the trace columns beyond the ideal model's (when there are any).
 COLUMNS_NAME = "wpsim.columns"
 NS = 1_000_000_000
+#: Test hook (tests/logs/test_recovery.py): with this environment variable set to N ≥ 1, the
+#: process SIGKILLs itself right after the N-th run's metrics are written to the OS (a kill at a
+#: deterministic point of a sweep, instead of a race against a timer). Unset in normal use.
+KILL_AFTER_RUNS_ENV = "WPSIM_TEST_KILL_AFTER_RUNS"
 
 
 def partial_path(path: str | os.PathLike[str]) -> str:
@@ -633,6 +638,8 @@ class SweepLog:
         self._windows: dict[int, tuple[int, int, int]] = {}
         self._columns: set[str] = set()  # trace columns beyond the ideal model's
         self._describe: dict[int, str] = {}
+        self._kill_after = int(os.environ.get(KILL_AFTER_RUNS_ENV) or 0)  # the test hook
+        self._metrics_written = 0
         w = self._writer
         md = dict(metadata)
         md.update(
@@ -826,6 +833,10 @@ class SweepLog:
             self._emit(
                 self._metrics_channel, int(end[lane]), [data[lane * size : (lane + 1) * size]]
             )
+            self._metrics_written += 1
+            if self._metrics_written == self._kill_after:  # the test hook (KILL_AFTER_RUNS_ENV)
+                w.flush()
+                os.kill(os.getpid(), signal.SIGKILL)
         w.close_chunk()
 
     def finish(self) -> str:
