@@ -220,6 +220,7 @@ def bench_compile(benchmark):
         warm_compile_s, warm_cached, warm_process_s = _probe(cache)
     assert not cached
     assert warm_cached
+    assert warm_compile_s < compile_s / 5  # loading from the cache is far cheaper than compiling
     info = benchmark.extra_info
     info["compile_seconds_cold"] = compile_s
     info["process_seconds_cold"] = process_s

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import shlex
-import time
 from pathlib import Path
 
 import pytest
@@ -56,10 +55,8 @@ def test_huge_configs_are_refused_in_one_line(
 ) -> None:
     monkeypatch.chdir(ROOT)
     argv = shlex.split(command)
-    t0 = time.perf_counter()
+    # No work starts (_no_work refuses it); how fast the refusal is: bench/bench_budget.py.
     assert main([*argv, "--out", "/nonexistent/out"]) == 2
-    # The estimate is arithmetic on counts (microseconds): a second is a bound, not a target.
-    assert time.perf_counter() - t0 < 1.0
     err = capsys.readouterr().err
     assert err.count("\n") == 1, err
     assert err.startswith(f"wpsim {argv[0]}: error: this ")

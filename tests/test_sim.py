@@ -34,7 +34,7 @@ import pytest
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from tests.conftest import budget, polylines, pose, smooth_gains, start_poses
+from tests.conftest import polylines, pose, smooth_gains, start_poses
 from tests.reference import METRIC_NAMES, ReferenceRun, ScalarState, simulate_one
 from wpsim import defaults
 from wpsim.controllers import Command, CrossTrack, Standard, get
@@ -107,7 +107,7 @@ def cases(draw: st.DrawFn, controller: str, dt: float) -> tuple[Polyline, tuple,
 # --------------------------------------------------------------------------- equivalence
 
 
-@settings(max_examples=budget(0.5), suppress_health_check=[HealthCheck.too_slow])
+@settings(suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data(), dt=st.floats(0.005, 0.02), t_max=st.floats(0.5, 4.0))
 def test_batched_equals_scalar_reference(
     controller_name: str, integrator: str, data: st.DataObject, dt: float, t_max: float
@@ -328,7 +328,6 @@ def test_arrival_at_step_zero_is_the_single_sample() -> None:
 _TIE = (6 * math.cos(0.01), 6 * math.sin(0.01))  # hypot: exactly 6.0; x² + y²: 36.00000000000001
 
 
-@settings(max_examples=budget(0.5))
 @example(
     path=Polyline(np.array([[0.0, 0.0], _TIE, [_TIE[0], _TIE[1] + 50.0]])),
     tol=6.0,
@@ -646,10 +645,10 @@ def test_a_second_process_loads_the_compiled_kernel_from_the_cache(tmp_path: obj
         )
         for _ in range(2)
     ]
-    (cold, cold_cached, cold_row), (warm, warm_cached, warm_row) = runs
+    (_, cold_cached, cold_row), (_, warm_cached, warm_row) = runs
+    # how much cheaper loading is than compiling: bench/bench_sim.py::bench_compile
     assert not cold_cached
     assert warm_cached
-    assert warm < cold / 5  # loading is far cheaper than compiling
     assert cold_row == warm_row
 
 
