@@ -1,6 +1,6 @@
-"""Developer sessions: ``nox -s tests``, ``lint``, ``bench``, ``bench_compare``, ``paper``, and
-the main job: ``reproduce`` and ``report`` (both call ``wpsim reproduce``, which reads the steps
-from ``data/main.toml``)."""
+"""Developer sessions: ``nox -s tests``, ``properties``, ``lint``, ``bench``, ``bench_compare``,
+``paper``, and the main job: ``reproduce`` and ``report`` (both call ``wpsim reproduce``, which
+reads the steps from ``data/main.toml``)."""
 
 from __future__ import annotations
 
@@ -56,6 +56,33 @@ def fuzz(session: nox.Session) -> None:
 
 
 @nox.session
+def properties(session: nox.Session) -> None:
+    """Every Hypothesis property (``pytest -m property``, tests/README.md lists them) on the
+    randomized ``dev`` profile, with the example database in ``.hypothesis/examples`` (a failure
+    found once is replayed first next time) and many examples per property; CI runs the same
+    properties derandomized, 40 examples each (``ci``, tests/conftest.py).
+
+    nox -s properties                         2000 examples per property
+    nox -s properties -- 300                  300 examples per property
+    nox -s properties -- 300 -k invariants    ...and any other argument goes to pytest
+    """
+    session.install("-e", ".[test]")
+    args = list(session.posargs)
+    examples = args.pop(0) if args and args[0].isdigit() else "2000"
+    session.run(
+        "pytest",
+        "-m",
+        "property",
+        "--hypothesis-profile=dev",
+        "--hypothesis-show-statistics",
+        "-p",
+        "no:cacheprovider",
+        *args,
+        env={"MPLBACKEND": "Agg", "WPSIM_HYPOTHESIS_EXAMPLES": examples},
+    )
+
+
+@nox.session
 def lint(session: nox.Session) -> None:
     """Static checks with ruff."""
     session.install("ruff")
@@ -91,7 +118,9 @@ def bench(session: nox.Session) -> None:
     on a shared machine they leave out the time other processes hold the CPU, so they move far
     less with the load; the single-threaded simulator's CPU and wall times agree on a quiet
     machine. Runs are only compared with runs timed by the same clock. The work is done by
-    `python -m bench.track run` (bench/track/runner.py).
+    `python -m bench.track run` (bench/track/runner.py), which passes --benchmark-enable to
+    pytest (pyproject.toml's addopts has --benchmark-disable, so that a bare pytest times
+    nothing).
     """
     session.install("-e", ".[test]")
     session.run(

@@ -77,7 +77,10 @@ def _config(robot_steps: int | None, *, logged: bool) -> SweepConfig:
 
 @pytest.fixture(scope="module")
 def size(request: pytest.FixtureRequest) -> int | None:
-    disabled = request.config.getoption("benchmark_disable", default=False)
+    # pytest-benchmark's own rule: --benchmark-enable overrides --benchmark-disable (in addopts)
+    disabled = request.config.getoption(
+        "benchmark_disable", default=False
+    ) and not request.config.getoption("benchmark_enable", default=False)
     return None if disabled else ROBOT_STEPS
 
 

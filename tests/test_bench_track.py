@@ -830,6 +830,7 @@ def test_plan_default_run():
     assert p.pytest_args == (
         "bench",
         "--benchmark-json=/scratch/benchmark.json",
+        "--benchmark-enable",
         "--benchmark-only",
         "--benchmark-columns=min,median,rounds",
         "-Wignore:Not saving anything:pytest_benchmark.logger.PytestBenchmarkWarning",

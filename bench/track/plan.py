@@ -222,6 +222,7 @@ _NO_RUN = {
 #: no benchmark ran is not an error (pytest runs with filterwarnings = error): pytest then exits
 #: with "no tests ran" (-k matched nothing) or the record step says that no benchmark ran.
 _DEFAULTS = (
+    "--benchmark-enable",  # over --benchmark-disable in pyproject.toml (a bare pytest: untimed)
     "--benchmark-only",
     "--benchmark-columns=min,median,rounds",
     "-Wignore:Not saving anything:pytest_benchmark.logger.PytestBenchmarkWarning",

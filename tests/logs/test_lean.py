@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -214,7 +215,7 @@ def test_cli_trace_flags(tmp_path: Path) -> None:
 def test_files_pass_the_independent_check(every_controller: str, tmp_path: Path) -> None:
     """``mcap doctor``'s checks, done with the official mcap package's readers: no error, no
     warning (so log times never decrease, chunks do not overlap, CRCs are computed and right,
-    indexes agree); pymcap-cli's own ``doctor`` too, where it is installed."""
+    indexes agree); and pymcap-cli's own ``doctor`` (a test dependency), strict on order."""
     from wpsim.logs import doctor
 
     for path in (every_controller, _sweep(tmp_path, "n", trace="none", pose_rate=0.0)):
@@ -222,16 +223,18 @@ def test_files_pass_the_independent_check(every_controller: str, tmp_path: Path)
         assert diag.ok, (diag.errors[:3], diag.warnings[:3])
         assert diag.messages > 0
         assert all(c.crc != 0 for c in open_mcap(path).chunks)
-    pymcap = shutil.which("pymcap-cli")
-    if pymcap is not None:
-        out = subprocess.run(
-            [pymcap, "doctor", every_controller, "--strict-message-order", "--format", "jsonl"],
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-        assert out.returncode == 0, out.stdout[-2000:]
-        assert '"errors":0,"warnings":0' in out.stdout.replace(" ", "")
+    # beside this interpreter (a virtual environment's bin/, not necessarily on PATH), or on PATH
+    beside = Path(sys.executable).with_name("pymcap-cli")
+    pymcap = str(beside) if beside.exists() else shutil.which("pymcap-cli")
+    assert pymcap is not None, "pymcap-cli is a test dependency (pyproject.toml's test extra)"
+    out = subprocess.run(
+        [pymcap, "doctor", every_controller, "--strict-message-order", "--format", "jsonl"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stdout[-2000:]
+    assert '"errors":0,"warnings":0' in out.stdout.replace(" ", "")
 
 
 def test_doctor_reports_what_it_should(every_controller: str, tmp_path: Path) -> None:
