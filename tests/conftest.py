@@ -3,12 +3,18 @@
 Hypothesis profiles (choose with ``--hypothesis-profile=NAME``; ``ci`` is loaded by default, and
 the ``HYPOTHESIS_PROFILE`` environment variable overrides the default):
 
-- ``ci``: no deadline (simulations take milliseconds to seconds), a fixed budget of 40 examples
-  per test, derandomized (the same examples on every run and machine, so CI is reproducible) and
-  no example database; ``print_blob`` so a failure prints the blob that reproduces it. The
-  ``too_slow`` health check is suppressed: generating a polyline is cheap, but the tests run
-  whole simulations. Heavy tests take a fraction of the budget (:func:`budget`).
-- ``dev``: 300 examples, randomized, with the local database: for hunting counterexamples.
+- ``ci``: no deadline (simulations take milliseconds to seconds), 40 examples for every property
+  (a test may ask for more with :func:`at_least`, never for fewer), derandomized (the same
+  examples on every run and machine, so CI is reproducible) and no example database;
+  ``print_blob`` so a failure prints the blob that reproduces it. The ``too_slow`` health check
+  is suppressed: generating a polyline is cheap, but the tests run whole simulations.
+- ``dev``: randomized, with an example database (``.hypothesis/examples`` in the working
+  folder, or ``$WPSIM_HYPOTHESIS_DB``) that replays the failures it found first, and
+  ``$WPSIM_HYPOTHESIS_EXAMPLES`` examples per property (default 2000): for hunting
+  counterexamples. ``nox -s properties`` runs every property so (tests/README.md).
+
+Every test that Hypothesis drives gets the ``property`` marker
+(:func:`pytest_collection_modifyitems`), so ``pytest -m property`` selects exactly the properties.
 
 Shared strategies (import them with ``from tests.conftest import …``) draw polylines, start
 poses and "smooth" gains: gains small enough that the discrete heading loop does not amplify
@@ -25,9 +31,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
+from hypothesis.database import DirectoryBasedExampleDatabase
 
 from wpsim.errors import Pose
-from wpsim.paths import Polyline
+from wpsim.paths import Polyline, RandomPolylineSpec
 from wpsim.robot import PAPER
 
 settings.register_profile(
@@ -42,18 +49,29 @@ settings.register_profile(
 settings.register_profile(
     "dev",
     deadline=None,
-    max_examples=300,
+    max_examples=int(os.environ.get("WPSIM_HYPOTHESIS_EXAMPLES", "2000")),
+    database=DirectoryBasedExampleDatabase(
+        os.environ.get("WPSIM_HYPOTHESIS_DB", os.path.join(".hypothesis", "examples"))
+    ),
     print_blob=True,
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
-def budget(fraction: float, minimum: int = 5) -> int:
-    """A share of the active profile's ``max_examples`` for a heavy test (at least ``minimum``).
+def at_least(n: int) -> int:
+    """``max_examples`` for a cheap property that should see at least ``n`` examples: ``n`` or
+    the active profile's count, whichever is larger (so ``dev`` still runs its full count).
 
     Read when a test module is imported, i.e. after ``--hypothesis-profile`` was applied."""
-    return max(minimum, int(settings().max_examples * fraction))
+    return max(n, settings().max_examples)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every Hypothesis-driven test ``property`` (``pytest -m property``)."""
+    for item in items:
+        if getattr(getattr(item, "obj", None), "is_hypothesis_test", False):
+            item.add_marker(pytest.mark.property)
 
 
 # --------------------------------------------------------------------------- strategies
@@ -81,6 +99,38 @@ def polylines(
         length = draw(st.floats(*segment_length))
         x, y = pts[-1]
         pts.append((x + length * math.cos(heading), y + length * math.sin(heading)))
+    return Polyline(np.array(pts), name="drawn")
+
+
+@st.composite
+def spec_polylines(
+    draw: st.DrawFn,
+    spec: RandomPolylineSpec,
+    *,
+    max_waypoints: int | None = None,
+    placed: bool = True,
+) -> Polyline:
+    """A polyline of the class of ``spec`` (:class:`wpsim.paths.RandomPolylineSpec`, e.g.
+    ``paths.SHARP``): its number of waypoints (at most ``max_waypoints`` if given), segment
+    lengths (mm) and turn magnitudes (degrees) drawn from spec's ranges, each turn's sign drawn;
+    with ``placed``, moved to a drawn start point (|x|, |y| ≤ 1000 mm) and first direction, a
+    rigid motion (without it: from the origin along +x, as :func:`wpsim.paths.random_polylines`).
+    Each value is drawn on its own, so a failure shrinks towards fewer waypoints, the shortest
+    segments, the mildest turns, left turns and the origin."""
+    lo, hi = spec.n_waypoints
+    m = draw(st.integers(lo, hi if max_waypoints is None else max(lo, min(hi, max_waypoints))))
+    x, y, heading = 0.0, 0.0, 0.0
+    if placed:
+        x, y = draw(st.floats(-1000.0, 1000.0)), draw(st.floats(-1000.0, 1000.0))
+        heading = draw(st.floats(-math.pi, math.pi))
+    pts = [(x, y)]
+    for j in range(m - 1):
+        if j > 0:
+            turn = math.radians(draw(st.floats(*spec.turn_deg)))
+            heading += -turn if draw(st.booleans()) else turn
+        length = draw(st.floats(*spec.segment_length))
+        x, y = x + length * math.cos(heading), y + length * math.sin(heading)
+        pts.append((x, y))
     return Polyline(np.array(pts), name="drawn")
 
 

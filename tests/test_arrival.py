@@ -46,10 +46,9 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import example, given
 from hypothesis import strategies as st
 
-from tests.conftest import budget
 from wpsim.controllers import CrossTrack, get
 from wpsim.paths import Polyline, turn
 from wpsim.robot import PAPER
@@ -104,17 +103,16 @@ def _check(paths: list[Polyline], tolerance: float, integrator: str) -> None:
 
 
 @pytest.mark.slow
-@settings(max_examples=budget(1.0))
+@pytest.mark.parametrize("integrator", ["euler", "exact"])
 @given(
     paths=st.lists(arrival_polylines(), min_size=1, max_size=4),
     tolerance=st.floats(2.0, 30.0),
-    integrator=st.sampled_from(["euler", "exact"]),
 )
-@example(paths=[turn(179.9, leg=2 * R)], tolerance=2.0, integrator="euler")
-@example(paths=[turn(90.0, leg=2 * R), turn(90.0, leg=400.0)], tolerance=30.0, integrator="euler")
-@example(paths=[_polyline([2 * R] * 4, [179.9, -179.9, 179.9])], tolerance=2.0, integrator="exact")
+@example(paths=[turn(179.9, leg=2 * R)], tolerance=2.0)
+@example(paths=[turn(90.0, leg=2 * R), turn(90.0, leg=400.0)], tolerance=30.0)
+@example(paths=[_polyline([2 * R] * 4, [179.9, -179.9, 179.9])], tolerance=2.0)
 def test_both_controllers_reach_every_waypoint_in_bounded_time(
-    paths: list[Polyline], tolerance: float, integrator: str
+    integrator: str, paths: list[Polyline], tolerance: float
 ) -> None:
     _check(paths, tolerance, integrator)
 
@@ -123,37 +121,63 @@ def test_both_controllers_reach_every_waypoint_in_bounded_time(
 
 
 def _over_bound(name: str, path: Polyline, tolerance: float) -> float:
+    """Seconds by which ``name`` arrives after :func:`time_bound` (negative: inside it); the
+    robot must arrive within 200 s (the limitations below only make it late)."""
     run = simulate(path, get(name), settings=SimSettings(tolerance=tolerance, t_max=200.0)).run
     assert run.arrived[0]  # they do get there eventually
     return float(run.time_to_goal[0] - time_bound(path))
 
 
+class Late(AssertionError):
+    """Arrived, but after the time bound: the only failure the xfails below accept."""
+
+
+def _in_bound(name: str, path: Polyline, tolerance: float) -> None:
+    """Raise :class:`Late` if ``name`` arrives after the bound (a robot that never arrives, or
+    an exception, is another failure, which a ``raises=Late`` xfail does not absorb)."""
+    over = _over_bound(name, path, tolerance)
+    if over > 0.0:
+        raise Late(f"{name}: {over:.2f} s over the bound")
+
+
 @pytest.mark.xfail(
     strict=True,
+    raises=Late,
     reason="new controller with the paper's gains: d_T sin|turn| > k2/k1 = 30.4 mm leaves "
     "|k1 T| > k2 after the switch; ω stays saturated and the robot loops",
 )
 def test_new_controller_beyond_k2_over_k1() -> None:
-    assert _over_bound("new", turn(90.0), 40.0) <= 0.0
+    _in_bound("new", turn(90.0), 40.0)
 
 
 @pytest.mark.xfail(
     strict=True,
+    raises=Late,
     reason="both controllers: a waypoint abeam within ~v_r/(2 ω_max) = 26.7 mm is orbited "
     "(saturated ω, v = v_r cos θ_e → 0); segments shorter than 2R produce that geometry",
 )
 @pytest.mark.parametrize("name", ["standard", "new"])
 def test_segments_shorter_than_two_turning_radii(name: str) -> None:
-    assert _over_bound(name, turn(90.0, leg=R), 3.0) <= 0.0
+    _in_bound(name, turn(90.0, leg=R), 3.0)
 
 
 @pytest.mark.xfail(
     strict=True,
+    raises=Late,
     reason="new controller: below ~1.4 mm its chattering cross-track error exceeds d_T on the "
     "final approach and it orbits the waypoint",
 )
 def test_new_controller_with_a_tolerance_of_1mm() -> None:
-    assert _over_bound("new", turn(175.0, leg=2 * R), 1.0) <= 0.0
+    _in_bound("new", turn(175.0, leg=2 * R), 1.0)
+
+
+def test_the_documented_overruns() -> None:
+    """The module docstring's figures for the cases above, each to ±0.5 s: the loop at
+    d_T = 40 mm costs 7.7 s, the orbits of 2R-short legs about 15 s, the 1 mm orbit 10 s."""
+    assert _over_bound("new", turn(90.0), 40.0) == pytest.approx(7.7, abs=0.5)
+    for name in ("standard", "new"):
+        assert _over_bound(name, turn(90.0, leg=R), 3.0) == pytest.approx(15.0, abs=0.5), name
+    assert _over_bound("new", turn(175.0, leg=2 * R), 1.0) == pytest.approx(10.0, abs=0.5)
 
 
 def test_the_k2_over_k1_threshold_is_sharp() -> None:

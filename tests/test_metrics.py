@@ -9,10 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 import polars as pl
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
-from tests.conftest import budget, polylines, pose
+from tests.conftest import polylines, pose
 from tests.reference import ScalarState, simulate_one
 from wpsim.controllers import Command, get
 from wpsim.metrics import METRIC_COLUMNS, RunMetrics, from_trace
@@ -119,13 +119,12 @@ def test_angular_effort_hand_checked() -> None:
     assert row["saturated_fraction"] == 0.0  # v = 0 = v_min is not clipped
 
 
-@settings(max_examples=budget(0.5))
+@pytest.mark.parametrize("name", ["standard", "new"])
 @given(
     path=polylines(n_waypoints=(2, 4), segment_length=(20.0, 200.0)),
-    name=st.sampled_from(["standard", "new"]),
     t_max=st.floats(0.05, 10.0),
 )
-def test_metrics_recomputed_from_the_trace(path: Polyline, name: str, t_max: float) -> None:
+def test_metrics_recomputed_from_the_trace(name: str, path: Polyline, t_max: float) -> None:
     """``from_trace`` over the n + 1 recorded samples gives the run's metrics. The two sum in
     different orders (numpy's pairwise sum against the simulator's running sums); for ≤ 1000
     non-negative terms the difference is below 1000 · 1.1e-16 relative, so 1e-12."""

@@ -12,8 +12,9 @@ from polars.testing import assert_frame_equal
 import wpsim.paper as paper
 from wpsim import paths
 from wpsim.cli import main
-from wpsim.controllers import CrossTrack, Standard
+from wpsim.controllers import CrossTrack, Standard, get
 from wpsim.errors import Pose
+from wpsim.robot import PAPER
 from wpsim.sim import SimSettings, simulate
 
 CONTROLLERS = {"standard": Standard(), "new": CrossTrack()}
@@ -112,6 +113,35 @@ def test_verdict_is_that_of_the_table(rep: paper.Reproduction) -> None:
     expected = all((new[m] < std[m]).all() for m in paper.METRICS)
     assert rep.verdict.holds is expected
     assert len(rep.verdict.comparisons) == 8
+
+
+def test_the_papers_headline_holds_at_the_defaults() -> None:
+    """The paper's conclusion, from simulate() and the trace alone (not wpsim.paper): on each of
+    the four trajectories of Table III, at wpsim's defaults (dt = 10 ms, d_T = 10 mm, the
+    paper's robot and gains), the new controller has the lower eq. 12 (mean |T|) and the lower
+    eq. 13 (mean |v − v_r|); both arrive. Each metric is also recomputed from its definition
+    on the trace, Σ_{i=0}^{n} |·| / n."""
+    scenarios = paths.paper_scenarios()
+    assert [p.name for p in scenarios] == ["turn-45", "turn-90", "turn-135", "complex"]
+    values = {}
+    for name in ("standard", "new"):
+        res = simulate(scenarios, get(name), trace=True)
+        assert res.trace is not None
+        assert res.run.arrived.all(), name
+        eq12, eq13 = [], []
+        for j in range(len(scenarios)):
+            tr = res.trace.for_robot(j)
+            n = int(res.run.steps[j])
+            eq12.append(np.abs(tr["cross_track"]).sum() / n)
+            eq13.append(np.abs(tr["v"] - PAPER.v_ref).sum() / n)
+        np.testing.assert_allclose(eq12, res.run.mean_cross_track, rtol=1e-12)
+        np.testing.assert_allclose(eq13, res.run.mean_velocity_error, rtol=1e-12)
+        values[name] = (np.array(eq12), np.array(eq13))
+    for metric, (new, std) in zip(
+        ("eq. 12", "eq. 13"), zip(values["new"], values["standard"], strict=True), strict=True
+    ):
+        for scenario, a, b in zip(scenarios, new, std, strict=True):
+            assert a < b, f"{metric} on {scenario.name}: new {a:.4g} >= standard {b:.4g}"
 
 
 def test_settings_are_recorded(rep: paper.Reproduction) -> None:

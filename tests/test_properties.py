@@ -18,7 +18,9 @@
   for coordinates up to 1e3 mm, which a non-chattering loop does not amplify; measured worst
   relative difference ~1e-11).
 - Same inputs, same bytes; and a batch of N robots gives each robot, bit for bit, what it gets
-  when run alone (the simulator is elementwise across robots).
+  when run alone (the simulator is elementwise across robots): here with a robot at the wheel
+  limit and with adversarial controllers; for every built-in controller, both robot models,
+  both integrators and lane and thread counts in tests/test_invariants.py.
 """
 
 from __future__ import annotations
@@ -28,10 +30,10 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from tests.conftest import budget, polylines, pose, smooth_gains, start_poses
+from tests.conftest import polylines, pose, smooth_gains, start_poses
 from tests.reference import simulate_one
 from wpsim.controllers import CrossTrack, Standard, get
 from wpsim.errors import Pose
@@ -67,17 +69,11 @@ def _gains(name: str) -> st.SearchStrategy[tuple[float, ...]]:
     return st.one_of(paper, anywhere)
 
 
-@settings(max_examples=budget(0.75))
-@given(
-    data=st.data(),
-    robot=robots(),
-    name=st.sampled_from(["standard", "new"]),
-    dt=st.floats(0.001, 0.05),
-    steps=st.integers(1, 400),
-    integrator=st.sampled_from(["euler", "exact"]),
-)
+@pytest.mark.parametrize("integrator", ["euler", "exact"])
+@pytest.mark.parametrize("name", ["standard", "new"])
+@given(data=st.data(), robot=robots(), dt=st.floats(0.001, 0.05), steps=st.integers(1, 400))
 def test_limits_hold_at_every_step(
-    data: st.DataObject, robot: Robot, name: str, dt: float, steps: int, integrator: str
+    name: str, integrator: str, data: st.DataObject, robot: Robot, dt: float, steps: int
 ) -> None:
     paths = data.draw(st.lists(polylines(), min_size=1, max_size=3), "paths")
     starts = [data.draw(st.one_of(st.none(), start_poses(p))) for p in paths]
@@ -186,12 +182,11 @@ INVARIANT = (
 )
 
 
-@settings(max_examples=budget(0.5))
+@pytest.mark.parametrize("integrator", ["euler", "exact"])
+@pytest.mark.parametrize("name", ["standard", "new"])
 @given(
     data=st.data(),
-    name=st.sampled_from(["standard", "new"]),
     dt=st.floats(0.005, 0.02),
-    integrator=st.sampled_from(["euler", "exact"]),
     motions=st.lists(
         st.tuples(
             st.floats(-math.pi, math.pi), st.floats(-1e3, 1e3), st.floats(-1e3, 1e3), st.booleans()
@@ -201,7 +196,7 @@ INVARIANT = (
     ),
 )
 def test_metrics_invariant_under_rigid_motion_and_mirroring(
-    data: st.DataObject, name: str, dt: float, integrator: str, motions: list
+    name: str, integrator: str, data: st.DataObject, dt: float, motions: list
 ) -> None:
     path = data.draw(polylines(), "path")
     start = data.draw(start_poses(path), "start")
@@ -276,29 +271,6 @@ def _assert_same(batch: RunMetrics, j: int, solo: RunMetrics) -> None:
         assert a == b or (a != a and b != b), f"robot {j} {f.name}: batch {a!r} alone {b!r}"
 
 
-@settings(max_examples=budget(0.25))
-@given(
-    seed=st.integers(0, 2**32 - 1),
-    n=st.integers(2, 6),
-    name=st.sampled_from(["standard", "new"]),
-    integrator=st.sampled_from(["euler", "exact"]),
-)
-def test_batch_of_n_equals_n_runs_of_one(seed: int, n: int, name: str, integrator: str) -> None:
-    """Bitwise, with the paper's (chattering) gains perturbed per robot: any cross-talk between
-    lanes, however small, would be amplified and show."""
-    rng = np.random.default_rng(seed)
-    paths = random_polylines(n, rng, ANY_TURN)
-    ctrl = get(name)
-    gains = np.array(ctrl.default_gains) * rng.uniform(0.5, 1.5, (n, len(ctrl.gain_names)))
-    start = Pose(rng.uniform(-50, 50, n), rng.uniform(-50, 50, n), rng.uniform(-3, 3, n))
-    st_ = SimSettings(t_max=float(rng.uniform(1.0, 20.0)), integrator=integrator)
-    batch = simulate(paths, ctrl, gains, start=start, settings=st_).run
-    for j in range(n):
-        one = Pose(start.x[j : j + 1], start.y[j : j + 1], start.heading[j : j + 1])
-        solo = simulate(paths[j], ctrl, gains[j], start=one, settings=st_).run
-        _assert_same(batch, j, solo)
-
-
 @pytest.mark.parametrize("integrator", ["euler", "exact"])
 def test_batch_equals_alone_when_another_robot_hits_the_wheel_limit(integrator: str) -> None:
     """Robot 0 drives at v_max with ω saturated (its outer wheel is clipped at nearly every
@@ -321,36 +293,6 @@ def test_batch_equals_alone_when_another_robot_hits_the_wheel_limit(integrator: 
     assert outer1.max() < PAPER.wheel_speed_max
     solo = simulate(paths[1], Standard(), start=pose((0.0, 0.0, 0.0)), settings=st_).run
     _assert_same(both.run, 1, solo)
-
-
-# --------------------------------------------------------------------------- continuous batching
-
-
-@settings(max_examples=budget(0.25))
-@given(
-    seed=st.integers(0, 2**32 - 1),
-    n=st.integers(2, 40),
-    name=st.sampled_from(["standard", "new", "switching", "stanley", "pure_pursuit", "rpp"]),
-    lanes=st.integers(1, 8),
-    threads=st.integers(1, 2),
-)
-def test_lanes_and_threads_do_not_change_a_run(
-    seed: int, n: int, name: str, lanes: int, threads: int
-) -> None:
-    """Continuous batching (few lanes, refilled from the queue) on one or two threads gives
-    every run the bits it gets alone, with the paper's chattering gains perturbed per robot."""
-    rng = np.random.default_rng(seed)
-    paths = random_polylines(n, rng, ANY_TURN)
-    ctrl = get(name)
-    gains = np.array(ctrl.default_gains) * rng.uniform(0.8, 1.2, (n, len(ctrl.gain_names)))
-    start = Pose(rng.uniform(-50, 50, n), rng.uniform(-50, 50, n), rng.uniform(-3, 3, n))
-    st_ = SimSettings(t_max=float(rng.uniform(1.0, 15.0)))
-    batch = simulate(paths, ctrl, gains, start=start, settings=st_, lanes=lanes, threads=threads)
-    assert batch.lanes == min(lanes, n)
-    for j in rng.choice(n, size=min(n, 4), replace=False):
-        one = Pose(start.x[j : j + 1], start.y[j : j + 1], start.heading[j : j + 1])
-        solo = simulate(paths[j], ctrl, gains[j], start=one, settings=st_).run
-        _assert_same(batch.run, int(j), solo)
 
 
 # --------------------------------------------------------------------------- issue 16: isolation
@@ -425,27 +367,38 @@ def test_a_finished_robot_cannot_stop_the_others() -> None:
             _assert_same(res.run, j, alone)
 
 
-@settings(max_examples=budget(0.25))
+@pytest.mark.parametrize("batched", [False, True], ids=["compiled", "batched"])
+@pytest.mark.parametrize("mode", range(len(BAD_VALUES)), ids=[repr(v) for v in BAD_VALUES])
 @given(
-    seed=st.integers(0, 2**32 - 1),
-    n=st.integers(2, 24),
-    mode=st.integers(0, len(BAD_VALUES) - 1),
-    batched=st.booleans(),
+    data=st.data(),
+    paths=st.lists(
+        polylines(n_waypoints=(2, 4), segment_length=(20.0, 150.0)), min_size=2, max_size=8
+    ),
     lanes=st.sampled_from([None, 1, 3, 7]),
+    t_max=st.floats(1.0, 10.0),
 )
 def test_finished_robots_never_influence_running_ones(
-    seed: int, n: int, mode: int, batched: bool, lanes: int | None
+    mode: int,
+    batched: bool,
+    data: st.DataObject,
+    paths: list[Polyline],
+    lanes: int | None,
+    t_max: float,
 ) -> None:
     """Adversarial controllers (batched and compiled) return NaN, ±inf or ±1e300 for finished
-    robots only; every robot's result equals its result alone."""
-    rng = np.random.default_rng(seed)
-    paths = random_polylines(n, rng, ANY_TURN)
+    robots only; a drawn robot's result equals its result alone (one per example: the batched
+    path steps in Python, and every example draws its own robot)."""
+    n = len(paths)
     ctrl = AdversarialBatched() if batched else AdversarialLaw()
+    factors = data.draw(
+        st.lists(st.tuples(st.floats(0.5, 1.5), st.floats(0.5, 1.5)), min_size=n, max_size=n),
+        "gain factors",
+    )
     gains = np.tile(ctrl.default_gains, (n, 1))
-    gains[:, :2] *= rng.uniform(0.5, 1.5, (n, 2))
+    gains[:, :2] *= np.array(factors)
     gains[:, 3] = mode
-    st_ = SimSettings(t_max=float(rng.uniform(5.0, 40.0)))
+    st_ = SimSettings(t_max=t_max)
     batch = simulate(paths, ctrl, gains, settings=st_, lanes=lanes)
-    for j in range(n):
-        solo = simulate(paths[j], ctrl, gains[j], settings=st_).run
-        _assert_same(batch.run, j, solo)
+    j = data.draw(st.integers(0, n - 1), "robot checked")
+    solo = simulate(paths[j], ctrl, gains[j], settings=st_).run
+    _assert_same(batch.run, j, solo)

@@ -13,10 +13,9 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as hst
 
-from tests.conftest import budget
 from wpsim import paths
 from wpsim.cli import main
 from wpsim.controllers import get
@@ -148,7 +147,6 @@ def test_cli_realistic_json(capsys: pytest.CaptureFixture[str]) -> None:
 ACTUATED = Realism(wheel_accel_max=20.0, motor_tau=0.05, deadband=0.2)
 
 
-@settings(max_examples=budget(0.2, 8), deadline=None)
 @given(
     accel=hst.floats(2.0, 200.0),
     tau=hst.sampled_from([0.0, 0.01, 0.1, 0.5]),
@@ -308,7 +306,6 @@ def _row(res: object, j: int) -> np.ndarray:
     return df.fill_null(np.nan).to_numpy()[j].astype(np.float64)
 
 
-@settings(max_examples=budget(0.2, 6), deadline=None)
 @given(
     order=hst.permutations(range(5)).flatmap(
         lambda p: hst.integers(1, 5).map(lambda k: list(p)[:k])

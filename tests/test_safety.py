@@ -11,16 +11,17 @@ from dataclasses import dataclass
 import numpy as np
 import polars as pl
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
+from tests.conftest import spec_polylines
 from wpsim import controllers
 from wpsim.cli import main
 from wpsim.controllers import Command, Reference
 from wpsim.errors import Pose, TrackingError
 from wpsim.kernel import safety as ks
 from wpsim.metrics import SAFETY_COLUMNS
-from wpsim.paths import PathBatch, Polyline, random_polylines
+from wpsim.paths import SHARP, PathBatch, Polyline, random_polylines
 from wpsim.sim import SimSettings, simulate
 
 
@@ -205,16 +206,14 @@ def test_matches_the_oracle_on_random_sharp_paths(name: str) -> None:
             assert got[key] == pytest.approx(want[key], rel=1e-9, abs=1e-9), (j, key)
 
 
-@settings(max_examples=10, deadline=None)
+@pytest.mark.parametrize("name", ["standard", "new", "pure_pursuit"])
 @given(
-    seed=st.integers(0, 2**32 - 1),
+    paths=st.lists(spec_polylines(SHARP), min_size=1, max_size=4),
     corridor=st.floats(0.0, 60.0),
-    name=st.sampled_from(["standard", "new", "pure_pursuit"]),
 )
-def test_properties(seed: int, corridor: float, name: str) -> None:
+def test_properties(name: str, paths: list[Polyline], corridor: float) -> None:
     """max ≥ mean ≥ 0; the deviation is at most the distance to the active segment; the time
     outside is at most the run time; the distance outside at most the distance travelled."""
-    paths = _paths(seed, 4)
     r = simulate(paths, controllers.get(name), settings=SimSettings(corridor=corridor), trace=True)
     for j, path in enumerate(paths):
         m = r.run.row(j)
@@ -222,12 +221,10 @@ def test_properties(seed: int, corridor: float, name: str) -> None:
         assert m["max_path_deviation"] >= m["mean_path_deviation"] >= 0.0
         wp = path.waypoints
         k = t["waypoint"]
-        active = np.array(
-            [
-                distances(wp[kk - 1 : kk + 1], t["x"][i : i + 1], t["y"][i : i + 1])[0][0]
-                for i, kk in enumerate(k)
-            ]
-        )
+        active = np.empty(k.shape[0])  # distance to the active segment k − 1 → k
+        for kk in np.unique(k):
+            on = k == kk
+            active[on] = distances(wp[kk - 1 : kk + 1], t["x"][on], t["y"][on])[0]
         assert m["max_path_deviation"] <= active.max() + 1e-12
         assert m["mean_path_deviation"] <= (active[:-1].mean() if m["steps"] else active[0]) + 1e-9
         assert m["time_outside_corridor"] <= m["steps"] * 0.01 + 1e-12

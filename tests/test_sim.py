@@ -328,17 +328,13 @@ def test_arrival_at_step_zero_is_the_single_sample() -> None:
 _TIE = (6 * math.cos(0.01), 6 * math.sin(0.01))  # hypot: exactly 6.0; x² + y²: 36.00000000000001
 
 
-@example(
-    path=Polyline(np.array([[0.0, 0.0], _TIE, [_TIE[0], _TIE[1] + 50.0]])),
-    tol=6.0,
-    name="standard",
-)
+@pytest.mark.parametrize("name", ["standard", "new"])
+@example(path=Polyline(np.array([[0.0, 0.0], _TIE, [_TIE[0], _TIE[1] + 50.0]])), tol=6.0)
 @given(
     path=polylines(n_waypoints=(2, 6), segment_length=(5.0, 120.0)),
     tol=st.floats(1.0, 40.0),
-    name=st.sampled_from(["standard", "new"]),
 )
-def test_selector_invariants(path: Polyline, tol: float, name: str) -> None:
+def test_selector_invariants(name: str, path: Polyline, tol: float) -> None:
     """At every sample the active waypoint is farther than d_T, except at the last sample of an
     arrived run; k never decreases, and when it moves on from k0 to k1 at a sample, the robot is
     within d_T of every waypoint k0 … k1 − 1 there. Up to a relative 1e-12: the simulator

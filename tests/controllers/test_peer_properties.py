@@ -14,20 +14,22 @@ Measured arrival rates on 3 000 random polylines each of ``ANY_TURN`` (``default
 lost 0.1 % of the sharp ones before its curvature used min(d, L)²; see
 :attr:`wpsim.controllers.lookahead.Carrot.curvature`), except corner-cutting pure pursuit
 (``PurePursuit(through_waypoints=False)``): 100 % of ``ANY_TURN``, 99.8 % of ``SHARP`` (6 of
-3 000; 2 of 1 000 with ``default_rng(0)``). Its failure is pinned with ``@example`` and marked
-``xfail(strict=True)``.
+3 000; 2 of 1 000 with ``default_rng(0)``). Limits and arrival are separate tests, so the
+limits of every controller are checked; corner-cutting pure pursuit's arrival is pinned with
+``@example`` and a strict xfail that only a robot that does not arrive satisfies, and
+:func:`test_corner_cutting_pure_pursuit_loops_on_two_sharp_turns` asserts the failure itself.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import example, given
 from hypothesis import strategies as st
 
-from tests.conftest import budget
+from tests.conftest import spec_polylines
+from tests.test_invariants import NotArrived, check_arrival
+from tests.test_properties import check_limits
 from wpsim import paths, sim
 from wpsim.controllers import PurePursuit, RegulatedPurePursuit, Stanley, Switching
 from wpsim.robot import PAPER
@@ -50,11 +52,15 @@ TWO_SHARP_TURNS = paths.Polyline(
     name="two-sharp-turns",
 )
 
-PARAMS = [
+#: The arrival property's cases: corner-cutting pure pursuit's is a strict xfail that only the
+#: documented failure satisfies (a robot that does not arrive: :class:`NotArrived`); a limit
+#: violation, a crash or a late arrival fails it. Its limits are checked by :func:`test_limits`.
+ARRIVAL_PARAMS = [
     pytest.param(
         name,
         marks=pytest.mark.xfail(
             strict=True,
+            raises=NotArrived,
             reason="corner-cutting pure pursuit misses sharp-turn waypoints and loops back for "
             "them; 0.2 % of SHARP polylines time out (6 of 3 000)",
         ),
@@ -66,64 +72,36 @@ PARAMS = [
 
 BATCH = 10
 
-
-@st.composite
-def issue_polylines(draw: st.DrawFn) -> paths.Polyline:
-    """A polyline of the core issue's class, placed anywhere (mm, rad)."""
-    m = draw(st.integers(3, 6))
-    heading = draw(st.floats(-math.pi, math.pi))
-    x, y = draw(st.floats(-1000, 1000)), draw(st.floats(-1000, 1000))
-    pts = [(x, y)]
-    for j in range(m - 1):
-        if j > 0:
-            turn = math.radians(draw(st.floats(0.0, 170.0)))
-            heading += turn if draw(st.booleans()) else -turn
-        length = draw(st.floats(200.0, 600.0))
-        x, y = x + length * math.cos(heading), y + length * math.sin(heading)
-        pts.append((x, y))
-    return paths.Polyline(np.array(pts), name="drawn")
+#: A batch of polylines of the core issue's class, placed anywhere (mm, rad).
+batches = st.lists(spec_polylines(paths.ANY_TURN), min_size=BATCH, max_size=BATCH)
 
 
-batches = st.lists(issue_polylines(), min_size=BATCH, max_size=BATCH)
-
-
-class LimitChecker:
-    """A trace sink that checks the limits at every step without keeping the trace."""
-
-    def __init__(self) -> None:
-        self.steps = 0
-
-    def record(self, step: int, robot: np.ndarray, fields: dict[str, np.ndarray]) -> None:
-        r = PAPER
-        v, w = fields["v"], fields["omega"]
-        assert np.isfinite(fields["v_cmd"]).all()
-        assert np.isfinite(fields["omega_cmd"]).all()
-        eps = 1e-9  # eq. 5 after a wheel clip is a rounding-level round trip
-        assert (v >= r.v_min - eps).all(), step
-        assert (v <= r.v_max + eps).all(), step
-        assert (np.abs(w) <= r.omega_max + eps).all(), step
-        for wheel in ("wheel_right", "wheel_left"):
-            assert (np.abs(fields[wheel]) <= r.wheel_speed_max).all(), step
-        self.steps += 1
-
-
-@pytest.mark.parametrize("name", PARAMS)
-@settings(max_examples=budget(0.1, minimum=3))
+@pytest.mark.parametrize("name", list(CONTROLLERS))
 @given(polylines=batches)
 @example(polylines=[TWO_SHARP_TURNS])
-def test_limits_and_arrival(name: str, polylines: list[paths.Polyline]) -> None:
-    ctrl = CONTROLLERS[name]
-    checker = LimitChecker()
-    result = sim.simulate(polylines, ctrl, trace=checker)
-    run = result.run
-    assert checker.steps == run.steps.max() + 1
-    not_arrived = [
-        p.waypoints.round(1).tolist() for p, a in zip(polylines, run.arrived, strict=True) if not a
-    ]
-    assert not not_arrived, f"{name} did not arrive on {not_arrived}"
-    bound = 3.0 * np.array([p.length for p in polylines]) / PAPER.v_ref + 20.0
-    assert (run.time_to_goal <= bound).all()
-    assert (run.waypoints_reached == [p.n_waypoints - 1 for p in polylines]).all()
+def test_limits(name: str, polylines: list[paths.Polyline]) -> None:
+    """Every controller, corner-cutting pure pursuit too (its failure is arrival, not limits)."""
+    check_limits(sim.simulate(polylines, CONTROLLERS[name], trace=True), PAPER)
+
+
+@pytest.mark.parametrize("name", ARRIVAL_PARAMS)
+@given(polylines=batches)
+@example(polylines=[TWO_SHARP_TURNS])
+def test_arrival(name: str, polylines: list[paths.Polyline]) -> None:
+    check_arrival(sim.simulate(polylines, CONTROLLERS[name]), polylines)
+
+
+def test_corner_cutting_pure_pursuit_loops_on_two_sharp_turns() -> None:
+    """The documented failure itself: waypoint 1 missed and looped for, then waypoint 2 looped
+    for until the time bound, within the limits; the other pure pursuits arrive."""
+    bound = 3.0 * TWO_SHARP_TURNS.length / PAPER.v_ref + 20.0
+    res = sim.simulate(TWO_SHARP_TURNS, CONTROLLERS["pure_pursuit_cut"], trace=True)
+    assert res.run.timed_out[0]
+    assert res.run.steps[0] * sim.SimSettings().dt >= bound
+    assert res.run.waypoints_reached[0] == 2
+    check_limits(res, PAPER)
+    for name in ("pure_pursuit", "pure_pursuit_vs"):
+        check_arrival(sim.simulate(TWO_SHARP_TURNS, CONTROLLERS[name]), [TWO_SHARP_TURNS])
 
 
 @pytest.mark.parametrize("name", list(CONTROLLERS))
@@ -136,7 +114,8 @@ def test_any_gains_in_the_bounds_give_finite_runs(name: str) -> None:
     corners = np.array([[hi[i] if (c >> i) & 1 else lo[i] for i in range(k)] for c in range(2**k)])
     gains = np.vstack([corners, rng.uniform(lo, hi, size=(16, k))])
     result = sim.simulate(
-        paths.turn(150.0), ctrl, gains, settings=sim.SimSettings(t_max=15.0), trace=LimitChecker()
+        paths.turn(150.0), ctrl, gains, settings=sim.SimSettings(t_max=15.0), trace=True
     )
+    check_limits(result, PAPER)
     assert np.isfinite(result.run.mean_cross_track).all()
     assert np.isfinite(result.run.mean_velocity_error).all()

@@ -16,11 +16,10 @@ import math
 import numpy as np
 import polars as pl
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from tests.conftest import budget
 from tests.logs.conftest import TRACE_FLOATS, run_info, write_hand_log
 from wpsim import analysis, controllers, metrics, paths
 from wpsim.logs import TRACE_SCHEMA, open_log
@@ -60,7 +59,6 @@ def traces(draw: st.DrawFn) -> tuple[int, list[dict[str, np.ndarray]]]:
     return lanes, records
 
 
-@settings(max_examples=budget(1.0))
 @given(data=traces(), block_rows=st.integers(1, 40), chunk_size=st.sampled_from([256, 5000]))
 def test_random_traces_round_trip_bit_for_bit(
     tmp_path_factory: pytest.TempPathFactory, data: tuple, block_rows: int, chunk_size: int

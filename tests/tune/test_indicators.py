@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from tests.conftest import at_least
 from wpsim.tune.indicators import hypervolume_2d, igd, non_dominated_mask
 from wpsim.tune.problems import (
     ZDT1_HYPERVOLUME,
@@ -110,13 +111,13 @@ def test_exact_hypervolume_constants() -> None:
     assert pytest.approx(0.54333, abs=1e-5) == ZDT2_HYPERVOLUME
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=at_least(200))
 @given(F=_point_sets(2, max_n=8))
 def test_hypervolume_matches_grid_reference(F: np.ndarray) -> None:
     assert hypervolume_2d(F) == pytest.approx(_grid_hypervolume(F, (1.1, 1.1)), abs=1e-12)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=at_least(100))
 @given(F=_point_sets(2), extra=arrays(np.float64, (1, 2), elements=_lattice))
 def test_hypervolume_is_monotone_and_permutation_invariant(
     F: np.ndarray, extra: np.ndarray
@@ -153,7 +154,7 @@ def test_non_dominated_mask_three_objectives_by_hand() -> None:
     np.testing.assert_array_equal(non_dominated_mask(F), [True, True, True, False, False])
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=at_least(200))
 @given(F=st.integers(1, 4).flatmap(_point_sets))
 def test_non_dominated_mask_matches_definition(F: np.ndarray) -> None:
     np.testing.assert_array_equal(non_dominated_mask(F), _naive_non_dominated(F))

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from tests.conftest import at_least
 from wpsim.progress import Progress
 from wpsim.tune.indicators import hypervolume_2d, igd, non_dominated_mask
 from wpsim.tune.mopso import (
@@ -282,7 +283,6 @@ def test_nan_never_replaces_a_finite_personal_best(cls) -> None:
 # ---------------------------------------------------------------------------- invariants
 
 
-@settings(max_examples=25, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
     algorithm=st.sampled_from(ALL),
@@ -334,7 +334,7 @@ def test_crowding_distance_by_hand() -> None:
     assert np.isinf(_crowding_distance(F[:2])).all()
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=at_least(300))
 @given(
     F=st.integers(1, 25).flatmap(
         lambda n: st.integers(1, 3).flatmap(
