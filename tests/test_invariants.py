@@ -38,8 +38,8 @@ controller, integrator and model. The properties, one line each, are in tests/RE
   control period (so that dead reckoning over a period integrates the same arc as the steps
   of the truth): any period with the exact integrator and no acceleration limit or lag;
   control at every step with either integrator and any actuator.
-- **Fixes**: under the realistic model, the EKF's estimate stays within :data:`FIX_BOUND_MM`
-  of the true position and :data:`FIX_BOUND_RAD` of the true heading at every step.
+- **Fixes**: under the realistic model, the EKF's estimate stays within :func:`fix_bounds`
+  of the true pose at every step (14.4 mm and 0.19 rad for the realistic preset).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from tests.conftest import polylines, pose, spec_polylines, start_poses
@@ -214,6 +214,12 @@ MIRROR_MM = 1e-9
 def test_mirroring_flips_the_cross_track_error(
     name: str, integrator: str, path: Polyline, t_max: float
 ) -> None:
+    # A segment exactly along −x has heading +π in both images (the difference of two equal
+    # y is +0, never −0), where the mirror image needs −π: sin(±π) = ±1.2e-16 then differs in
+    # sign, and the paper's chattering gains amplify that ~17-fold per step (found by
+    # hypothesis: a path from (0, 256) to (−200, 256)). Mirroring is exact off that set.
+    d = np.diff(path.waypoints, axis=0)
+    assume(not ((d[:, 1] == 0) & (d[:, 0] < 0)).any())
     mirrored = Polyline(path.waypoints * np.array([1.0, -1.0]), name="mirrored")
     res = simulate(
         [path, mirrored],
@@ -355,10 +361,11 @@ def noiseless_odometry(draw: st.DrawFn, integrator: str) -> Realism:
 def test_noiseless_odometry_is_the_true_pose_to_the_encoder_resolution(
     integrator: str, data: st.DataObject, path: Polyline, t_max: float
 ) -> None:
-    """Each wheel's reading is within one tick (2π r / N mm) of its travel, so the heading
-    error is at most 2 ticks / w_T at any time (the increments telescope) and the position
-    error at most the distance travelled times that, plus a tick; with N = 0 (exact readings)
-    only rounding separates them (1e-8 mm, 1e-11 rad over 3000 steps)."""
+    """At every control update (the estimate is only updated there): each wheel's reading is
+    within one tick (2π r / N mm) of its travel, so the heading error is at most 2 ticks / w_T
+    (the increments telescope) and the position error at most the distance travelled times
+    that, plus a tick; with N = 0 (exact readings) only rounding separates them (1e-8 mm,
+    1e-11 rad over 3000 steps)."""
     realism = data.draw(noiseless_odometry(integrator), "model")
     start = data.draw(start_poses(path), "start")
     res = simulate(
@@ -374,19 +381,43 @@ def test_noiseless_odometry_is_the_true_pose_to_the_encoder_resolution(
     ticks = realism.encoder_ticks
     mm_tick = math.pi * PAPER.wheel_diameter / ticks if ticks else 0.0
     bound = 2 * mm_tick / PAPER.wheel_track
-    dh = _wrap(tr["est_heading"] - tr["heading"])
-    assert np.abs(dh).max() <= bound * (1 + 1e-9) + 1e-11
     travelled = np.concatenate([[0.0], np.cumsum(np.abs(tr["v"][:-1]) * DT)])
-    err = np.hypot(tr["est_x"] - tr["x"], tr["est_y"] - tr["y"])
-    assert (err <= travelled * bound * (1 + 1e-9) + mm_tick + 1e-8).all()
+    # the estimate is updated at control updates only: compare there
+    update = tr["step"] % round(realism.timing(DT).control_every) == 0
+    dh = _wrap(tr["est_heading"] - tr["heading"])[update]
+    assert np.abs(dh).max() <= bound * (1 + 1e-9) + 1e-11
+    err = np.hypot(tr["est_x"] - tr["x"], tr["est_y"] - tr["y"])[update]
+    assert (err <= travelled[update] * bound * (1 + 1e-9) + mm_tick + 1e-8).all()
 
 
 # --------------------------------------------------------------------------- fixes
 
-#: Bounds on |estimate − truth| with the realistic model's fixes on (see
-#: :func:`test_with_fixes_the_estimate_stays_near_the_true_pose`), mm and rad.
-FIX_BOUND_MM = 10.0
-FIX_BOUND_RAD = 0.15
+
+def fix_bounds(realism: Realism, robot: Robot, dt: float) -> tuple[float, float]:
+    """Bounds on |estimate − truth| with fixes on: (position, mm; heading, rad).
+
+    A fix's error is bounded: each coordinate's noise is an Irwin–Hall sum within ±2√3 σ
+    (wpsim.realism), so a fix is at most 2√3 σ_xy √2 mm and 2√3 σ_θ rad off. The EKF moves the
+    estimate towards each fix it fuses; between two fusions (at most 1/fix_rate plus one
+    control period apart: a fix waits for the next control update) odometry drifts by at most
+    what the wheels can travel, ω_wmax d_w / 2 per second: its slip noise (uniform, within
+    √3 σ_slip √s per step of s mm, all of one sign), a 5 σ scale error, a tick, and the heading
+    error times the travel. The bound counts that drift twice, since the estimate before a
+    fusion still carries part of the previous gap's. Measured for this issue on 300 SHARP
+    polylines per controller (``default_rng(27)``, 1.5 M samples each): at most 4.3 mm and
+    0.070 rad, at most 0.37 of the bounds (14.4 mm, 0.19 rad for the realistic preset)."""
+    gap = 1.0 / realism.fix_rate + (realism.control_period or dt)  # s
+    per_step = robot.wheel_speed_max * robot.wheel_diameter / 2 * dt  # mm of wheel travel
+    steps = gap / dt
+    travel = per_step * steps  # mm per wheel between two fusions, at most
+    slip = math.sqrt(3) * realism.slip_sigma * math.sqrt(per_step) * steps
+    scale = 5 * realism.wheel_scale_sigma * travel
+    tick = math.pi * robot.wheel_diameter / realism.encoder_ticks if realism.encoder_ticks else 0
+    wheel = slip + scale + tick  # mm, one wheel's odometry error over a gap
+    fix_xy = 2 * math.sqrt(3) * realism.fix_sigma_xy * math.sqrt(2)
+    fix_heading = 2 * math.sqrt(3) * realism.fix_sigma_heading
+    heading = fix_heading + 2 * (2 * wheel / robot.wheel_track)
+    return fix_xy + 2 * (heading * travel + wheel), heading
 
 
 @pytest.mark.parametrize("integrator", INTEGRATORS)
@@ -398,6 +429,7 @@ FIX_BOUND_RAD = 0.15
 def test_with_fixes_the_estimate_stays_near_the_true_pose(
     name: str, integrator: str, paths: list[Polyline], noise_seed: int
 ) -> None:
+    """The realistic preset (fixes at 10 Hz, σ 1 mm and 0.02 rad) within :func:`fix_bounds`."""
     realism = REALISTIC.replace(noise_seed=noise_seed)
     res = simulate(
         paths,
@@ -408,7 +440,8 @@ def test_with_fixes_the_estimate_stays_near_the_true_pose(
     )
     tr = res.trace
     assert tr is not None
+    bound_xy, bound_heading = fix_bounds(realism, PAPER, DT)
     err = np.hypot(tr["est_x"] - tr["x"], tr["est_y"] - tr["y"])
     dh = np.abs(_wrap(tr["est_heading"] - tr["heading"]))
-    assert err.max() <= FIX_BOUND_MM
-    assert dh.max() <= FIX_BOUND_RAD
+    assert err.max() <= bound_xy
+    assert dh.max() <= bound_heading
