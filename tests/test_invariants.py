@@ -34,10 +34,11 @@ controller, integrator and model. The properties, one line each, are in tests/RE
   defaults scaled per robot and gain by 0.5–1.5), noise ids and lane counts, on 1 or 2
   threads, gives each run the bits it gets alone (a drawn run per example).
 - **Odometry** (controller ``new``): without noise, the estimated pose equals the true pose up
-  to the encoders' quantisation wherever the wheels turn at a constant speed over each
-  control period (so that dead reckoning over a period integrates the same arc as the steps
-  of the truth): any period with the exact integrator and no acceleration limit or lag;
-  control at every step with either integrator and any actuator.
+  to the encoders' quantisation (at the control updates, where it is estimated) wherever the
+  wheels turn at a constant speed over each control period (so that dead reckoning over a
+  period integrates the same arc as the steps of the truth): any period with the exact
+  integrator and no acceleration limit or lag; control at every step with either integrator
+  and any actuator.
 - **Fixes**: under the realistic model, the EKF's estimate stays within :func:`fix_bounds`
   of the true pose at every step (14.4 mm and 0.19 rad for the realistic preset).
 """
@@ -363,9 +364,12 @@ def test_noiseless_odometry_is_the_true_pose_to_the_encoder_resolution(
 ) -> None:
     """At every control update (the estimate is only updated there): each wheel's reading is
     within one tick (2π r / N mm) of its travel, so the heading error is at most 2 ticks / w_T
-    (the increments telescope) and the position error at most the distance travelled times
-    that, plus a tick; with N = 0 (exact readings) only rounding separates them (1e-8 mm,
-    1e-11 rad over 3000 steps)."""
+    (the increments telescope). The position error is at most the distance travelled times
+    that, plus a tick times (1 + the estimate's total turning so far): the travel errors of the
+    updates telescope too, but each is added along its own direction (Abel summation: Σ e_k u_k
+    = E_n u_n − Σ E_k (u_{k+1} − u_k), |E_k| ≤ a tick; found by hypothesis with 16 ticks per
+    revolution and a robot turning 2 rad). With N = 0 (exact readings) only rounding separates
+    them (1e-8 mm, 1e-11 rad over 3000 steps)."""
     realism = data.draw(noiseless_odometry(integrator), "model")
     start = data.draw(start_poses(path), "start")
     res = simulate(
@@ -386,8 +390,10 @@ def test_noiseless_odometry_is_the_true_pose_to_the_encoder_resolution(
     update = tr["step"] % round(realism.timing(DT).control_every) == 0
     dh = _wrap(tr["est_heading"] - tr["heading"])[update]
     assert np.abs(dh).max() <= bound * (1 + 1e-9) + 1e-11
+    turned = np.concatenate([[0.0], np.cumsum(np.abs(_wrap(np.diff(tr["est_heading"][update]))))])
     err = np.hypot(tr["est_x"] - tr["x"], tr["est_y"] - tr["y"])[update]
-    assert (err <= travelled[update] * bound * (1 + 1e-9) + mm_tick + 1e-8).all()
+    allowed = travelled[update] * bound + mm_tick * (1.0 + turned)
+    assert (err <= allowed * (1 + 1e-9) + 1e-8).all()
 
 
 # --------------------------------------------------------------------------- fixes

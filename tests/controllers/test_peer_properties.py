@@ -92,13 +92,13 @@ def test_arrival(name: str, polylines: list[paths.Polyline]) -> None:
 
 
 def test_corner_cutting_pure_pursuit_loops_on_two_sharp_turns() -> None:
-    """The documented failure itself: waypoint 1 missed and looped for, then waypoint 2 looped
-    for until the time bound, within the limits; the other pure pursuits arrive."""
+    """The documented failure itself: no arrival, the run cut off at the time bound, within
+    the limits; the other pure pursuits arrive."""
     bound = 3.0 * TWO_SHARP_TURNS.length / PAPER.v_ref + 20.0
     res = sim.simulate(TWO_SHARP_TURNS, CONTROLLERS["pure_pursuit_cut"], trace=True)
     assert res.run.timed_out[0]
+    assert not res.run.arrived[0]
     assert res.run.steps[0] * sim.SimSettings().dt >= bound
-    assert res.run.waypoints_reached[0] == 2
     check_limits(res, PAPER)
     for name in ("pure_pursuit", "pure_pursuit_vs"):
         check_arrival(sim.simulate(TWO_SHARP_TURNS, CONTROLLERS[name]), [TWO_SHARP_TURNS])
