@@ -54,7 +54,7 @@ from hypothesis import strategies as st
 
 from tests.conftest import polylines, pose, spec_polylines, start_poses
 from tests.test_properties import check_limits
-from wpsim import controllers
+from wpsim import controllers, defaults
 from wpsim.paths import SHARP, Polyline
 from wpsim.realism import IDEAL, REALISTIC, Realism
 from wpsim.robot import PAPER, Robot
@@ -62,7 +62,7 @@ from wpsim.sim import INTEGRATORS, SimResult, SimSettings, simulate
 
 CONTROLLERS = tuple(controllers.BUILTIN)
 MODELS = ("ideal", "realistic")
-DT = 0.01  # s, the default time step
+DT = defaults.DT  # s, the default time step (every simulation here uses it)
 #: Rounding allowance of the eq. 7 → eq. 5 round trip (tests/test_properties.py).
 EPS = 1e-13
 
