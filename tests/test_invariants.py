@@ -160,6 +160,40 @@ def test_limits_at_every_step(
         check_realistic_limits(res, PAPER, realism, DT)
 
 
+class NotWrapped(AssertionError):
+    """A recorded heading outside [−π, π) (the failure the xfail below pins)."""
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=NotWrapped,
+    reason="found by test_limits_at_every_step on the dev profile: under the realistic model "
+    "the recorded true heading can be exactly +π (the ideal model wraps it to −π); for the "
+    "kernel's owner (wpsim/kernel/)",
+)
+def test_realistic_true_heading_is_wrapped_at_pi() -> None:
+    """The shrunk counterexample: a robot starting at heading −π on a 20 mm segment that points
+    2e-15 rad off −x turns through ±π within a second."""
+    polys = [
+        Polyline(np.array([[0.0, 0.0], [20.0, 0.0]])),
+        Polyline(np.array([[0.0, 9.0], [-20.0, 8.999999999999998]])),
+    ]
+    res = simulate(
+        polys,
+        controllers.get("new"),
+        start=pose((0.0, 0.0, 0.0), (0.0, 9.0, -math.pi)),
+        trace=True,
+        robot_model=REALISTIC,
+        settings=SimSettings(t_max=1.0),
+    )
+    assert res.trace is not None
+    heading = res.trace["heading"]
+    assert np.isfinite(heading).all()
+    assert (heading >= -math.pi).all()
+    if not (heading < math.pi).all():
+        raise NotWrapped(f"{int((heading >= math.pi).sum())} headings at +π")
+
+
 # --------------------------------------------------------------------------- arrival
 
 
