@@ -161,19 +161,14 @@ def test_limits_at_every_step(
 
 
 class NotWrapped(AssertionError):
-    """A recorded heading outside [−π, π) (the failure the xfail below pins)."""
+    """A recorded heading outside [−π, π)."""
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=NotWrapped,
-    reason="found by test_limits_at_every_step on the dev profile: under the realistic model "
-    "the recorded true heading can be exactly +π (the ideal model wraps it to −π); for the "
-    "kernel's owner (wpsim/kernel/)",
-)
 def test_realistic_true_heading_is_wrapped_at_pi() -> None:
-    """The shrunk counterexample: a robot starting at heading −π on a 20 mm segment that points
-    2e-15 rad off −x turns through ±π within a second."""
+    """The shrunk counterexample found by test_limits_at_every_step on the dev profile (the
+    recorded true heading was exactly +π: the remainder of θ + π just below 2π, less π, rounds
+    to π; wpsim.paths.wrap_angle now maps it to −π): a robot starting at heading −π on a 20 mm
+    segment that points 2e-15 rad off −x turns through ±π within a second."""
     polys = [
         Polyline(np.array([[0.0, 0.0], [20.0, 0.0]])),
         Polyline(np.array([[0.0, 9.0], [-20.0, 8.999999999999998]])),

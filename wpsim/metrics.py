@@ -36,6 +36,7 @@ import numpy as np
 import polars as pl
 
 from wpsim._types import F64, I64, B
+from wpsim.paths import wrap_angle
 
 #: Metric columns, their polars dtype and unit (documentation and schema for logs).
 METRIC_COLUMNS: dict[str, tuple[type[pl.DataType], str]] = {
@@ -205,7 +206,7 @@ class RunMetrics:
         self.waypoints_reached[r] = waypoint
         self.final_x[r] = x
         self.final_y[r] = y
-        self.final_heading[r] = (heading + np.pi) % (2 * np.pi) - np.pi
+        self.final_heading[r] = wrap_angle(heading)
 
     def take(self, r: I64) -> RunMetrics:
         """The metrics of runs ``r`` only (a copy), in that order."""

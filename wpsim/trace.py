@@ -16,6 +16,7 @@ import numpy as np
 
 from wpsim.errors import heading_error
 from wpsim.kernel import stages as st
+from wpsim.paths import wrap_angle
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,11 +102,6 @@ def fields(realistic: bool = False) -> dict[str, str]:
     return {c.name: c.unit for c in COLUMNS if not c.integer and (realistic or not c.realistic)}
 
 
-def wrap(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [−π, π), rad (exact arithmetic: the same bits on every CPU)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
 def derive(step: np.ndarray, raw: dict[str, np.ndarray], dt: float) -> dict[str, np.ndarray]:
     """The trace columns of a block of kernel rows ``raw`` (by :data:`KERNEL_ROWS` names) at
     steps ``step``: t = i·dt, the wrapped headings and θ_e added, in :data:`COLUMNS`' order."""
@@ -114,12 +110,12 @@ def derive(step: np.ndarray, raw: dict[str, np.ndarray], dt: float) -> dict[str,
         if c.name == "t":
             out["t"] = step * dt
         elif c.name == "heading":
-            out["heading"] = wrap(raw["heading_raw"])
+            out["heading"] = wrap_angle(raw["heading_raw"])
         elif c.name == "theta_e":
             out["theta_e"] = heading_error(raw["x_e"], raw["y_e"])  # eq. 3, 4
         elif c.name == "est_heading":
             if "est_heading_raw" in raw:
-                out["est_heading"] = wrap(raw["est_heading_raw"])
+                out["est_heading"] = wrap_angle(raw["est_heading_raw"])
         elif c.name in raw:
             out[c.name] = raw[c.name]
         elif c.name == "waypoint":
