@@ -1,6 +1,10 @@
-"""Developer sessions: ``nox -s tests``, ``lint``, ``bench``, ``bench_compare``, ``paper``, and
-the main job: ``reproduce`` and ``report`` (both call ``wpsim reproduce``, which reads the steps
-from ``data/main.toml``)."""
+"""Developer sessions: ``nox -s tests``, ``lint``, ``bench``, ``bench_compare``, ``paper``,
+``lock``, and the main job: ``reproduce`` and ``report`` (both call ``wpsim reproduce``, which
+reads the steps from ``data/main.toml``).
+
+Every session that runs wpsim installs the pinned environment of :data:`LOCK` (exact versions
+with hashes), then wpsim itself without dependencies (:func:`_install`); ``nox -s lock``
+refreshes the lock from pyproject.toml, whose ranges ``pip install wpsim`` keeps using."""
 
 from __future__ import annotations
 
@@ -12,11 +16,65 @@ import nox
 nox.options.default_venv_backend = "venv"
 nox.options.reuse_existing_virtualenvs = True
 
+#: The pinned environment: every run-time and test dependency of wpsim (pyproject.toml's
+#: dependencies and its ``test`` extra, and theirs), one exact version each with the hashes of
+#: its files, resolved for CPython 3.11 on Linux x86-64 (CI's machine). ``nox -s lock`` writes it.
+LOCK = "requirements/lock.txt"
+#: The uv that compiles :data:`LOCK` (one version, so the lock does not change with uv's releases).
+UV = "uv==0.13.15"
+
+
+def _install(session: nox.Session, *, editable: bool = True) -> None:
+    """Install :data:`LOCK` (pip checks every file's hash), then wpsim from this tree with
+    ``--no-deps``; then ``pip check``, which fails when pyproject.toml asks for a package or a
+    version the lock lacks (run ``nox -s lock`` then)."""
+    session.install("--require-hashes", "-r", LOCK)
+    session.install("--no-deps", *(["-e"] if editable else []), ".")
+    problems = session.run("python", "-m", "pip", "check", silent=True, success_codes=[0, 1])
+    if problems and "No broken requirements" not in problems:
+        session.error(
+            f"{LOCK} does not satisfy pyproject.toml ({problems.strip().splitlines()[0]}); "
+            "refresh it with: nox -s lock"
+        )
+
+
+@nox.session
+def lock(session: nox.Session) -> None:
+    """Rewrite requirements/lock.txt from pyproject.toml (uv pip compile, hashes of every file).
+
+    nox -s lock                            follow pyproject.toml: add or drop packages, keep
+                                           every pin that still fits its range
+    nox -s lock -- --upgrade               every package to the newest version its range allows
+    nox -s lock -- --upgrade-package numpy one package (any argument goes to uv pip compile)
+
+    Commit the new lock with the change that needed it; the sessions install from it.
+    """
+    session.install(UV)
+    session.run(
+        "uv",
+        "pip",
+        "compile",
+        "pyproject.toml",
+        "--extra",
+        "test",
+        "--generate-hashes",
+        "--python-version",
+        "3.11",
+        "--python-platform",
+        "linux",
+        "--custom-compile-command",
+        "nox -s lock",
+        "--quiet",
+        "-o",
+        LOCK,
+        *session.posargs,
+    )
+
 
 @nox.session
 def tests(session: nox.Session) -> None:
     """Run the test suite; benchmarks run once each, untimed, to keep them correct."""
-    session.install("-e", ".[test]")
+    _install(session)
     session.run(
         "pytest",
         "--benchmark-disable",
@@ -35,7 +93,7 @@ def fuzz(session: nox.Session) -> None:
     nox -s fuzz                       10 000 cases, seed 20261217
     nox -s fuzz -- 50000 7            50 000 cases, seed 7
     """
-    session.install("-e", ".[test]")
+    _install(session)
     cases = session.posargs[0] if session.posargs else "10000"
     seed = session.posargs[1] if len(session.posargs) > 1 else "20261217"
     report = os.path.join(session.create_tmp(), "fuzz-report.json")
@@ -93,7 +151,7 @@ def bench(session: nox.Session) -> None:
     machine. Runs are only compared with runs timed by the same clock. The work is done by
     `python -m bench.track run` (bench/track/runner.py).
     """
-    session.install("-e", ".[test]")
+    _install(session)
     session.run(
         "python",
         "-m",
@@ -114,7 +172,7 @@ def bench_compare(session: nox.Session) -> None:
     nox -s bench_compare                       the last saved run of the latest machine
     nox -s bench_compare -- 0004 --baseline 0002 -v
     """
-    session.install("-e", ".")
+    _install(session)
     session.run(
         "python", "-m", "bench.track", "compare", f"--results={BENCH_RESULTS}", *session.posargs
     )
@@ -123,7 +181,7 @@ def bench_compare(session: nox.Session) -> None:
 @nox.session
 def paper(session: nox.Session) -> None:
     """Table III at once: the paper's four trajectories, both controllers (`wpsim paper`)."""
-    session.install(".")
+    _install(session, editable=False)
     session.run("wpsim", "paper", *session.posargs)
 
 
@@ -146,7 +204,7 @@ def report(session: nox.Session) -> None:
                                                     nox -s reproduce wrote)
     nox -s report -- --name mine a.mcap b.mcap      other logs, reports/mine/
     """
-    session.install(".")
+    _install(session, editable=False)
     _performance_page(session)
     args = list(session.posargs)
     if not args:
@@ -167,6 +225,6 @@ def reproduce(session: nox.Session) -> None:
     side by side (one per core), each one's output in data/runs/logs/, and prints how long each
     step took. Arguments go to wpsim reproduce (--jobs N, --only STEP,..., --dry-run).
     """
-    session.install(".")
+    _install(session, editable=False)
     _performance_page(session)
     session.run("wpsim", "reproduce", MAIN_JOB, *session.posargs, env={"MPLBACKEND": "Agg"})
