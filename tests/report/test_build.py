@@ -20,6 +20,7 @@ from wpsim.cli import main
 from wpsim.logs import read_runs
 from wpsim.paper import PAPER_TABLE3, table3
 from wpsim.report import build as rb
+from wpsim.report import reproducibility as rr
 from wpsim.report.build import build
 from wpsim.report.inputs import load_inputs
 
@@ -214,7 +215,13 @@ def test_tuning_table_shows_point_a_of_the_logs(full: rb.BuiltReport) -> None:
 
 def test_reproducibility_block(full: rb.BuiltReport, fixture_logs: dict[str, Path]) -> None:
     r = full.report.reproducibility
-    assert set(r.versions) == {"python", "numpy", "polars", "mcap", "matplotlib", "wpsim"}
+    assert {"python", "numpy", "polars", "mcap", "matplotlib", "wpsim"} <= set(r.versions)
+    lock = rr.lock_file()  # every pinned package listed, and the lock file's digest
+    assert lock is not None
+    assert set(rr.locked(lock)) <= set(r.versions)
+    digest = hashlib.sha256(lock.read_bytes()).hexdigest()
+    assert dict(r.lock)["lock file"] == f"{rr.LOCK_FILE} (sha256 {digest})"
+    assert digest in _html(full)
     assert r.git_commit
     by_path = {i.path: i for i in r.inputs}
     for p in fixture_logs.values():

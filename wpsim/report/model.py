@@ -108,8 +108,11 @@ class Reproducibility:
     """Versions, commit, seeds and input hashes.
 
     Attributes:
-        versions: package -> version string (python, numpy, polars, mcap, matplotlib, wpsim).
+        versions: package -> version string of the running environment (python and every
+            package the lock file pins).
         git_commit: the working tree's commit (with "+dirty" if modified), or "unknown".
+        lock: (what, value) rows of the lock file: its path and sha256, and whether the
+            environment matches it.
         seeds: what -> seed, as read from the logs.
         inputs: every input file with its sha256.
         command: the command that rebuilds this report from the same files.
@@ -125,6 +128,7 @@ class Reproducibility:
     command: str
     provenance: tuple[tuple[str, str, str, str], ...] = ()
     configs: tuple[tuple[str, str], ...] = ()
+    lock: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True, slots=True)

@@ -161,7 +161,7 @@ def _repro_rows(report: Report) -> tuple[Table, Table, Table]:
     r = report.reproducibility
     versions = Table(
         ("package", "version"),
-        (*((k, v) for k, v in r.versions.items()), ("git commit", r.git_commit)),
+        (*((k, v) for k, v in r.versions.items()), *r.lock, ("git commit", r.git_commit)),
         key="versions",
     )
     seeds = Table(("what", "seed"), r.seeds, key="seeds")
