@@ -94,16 +94,12 @@ def test_one_table3_for_simulated_and_logged_runs(rep: paper.Reproduction) -> No
     """reproduce_table3's table is table3 of its runs plus its own columns; table3 leaves out
     other scenarios and controllers and keeps Table III's order whatever the runs' order."""
     shared = paper.table3(rep.runs)
-    # polars' multithreaded group_by may sum a mean's terms in another order: last bits only
-    assert_frame_equal(shared, rep.table.select(shared.columns), check_exact=False, rel_tol=1e-12)
+    assert_frame_equal(shared, rep.table.select(shared.columns), check_exact=True)
     extra = rep.runs.with_columns(pl.lit("stanley").alias("controller")).head(5)
     other = pl.concat([rep.runs.reverse(), extra, rep.runs.with_columns(scenario=pl.lit("x"))])
-    again = paper.table3(other.sample(fraction=1.0, shuffle=True, seed=3))
-    assert again.select("scenario", "controller").equals(shared.select("scenario", "controller"))
-    for m in paper.METRICS:  # the same runs, another order: a mean may differ in its last bit
-        np.testing.assert_allclose(again[m].to_numpy(), shared[m].to_numpy(), rtol=1e-12)
-        assert again[f"{m}_max"].equals(shared[f"{m}_max"])
-    assert again["n_runs"].equals(shared["n_runs"])
+    for seed in range(3):  # the same runs in another order: the same bits (wpsim.ordered)
+        again = paper.table3(other.sample(fraction=1.0, shuffle=True, seed=seed))
+        assert_frame_equal(again, shared, check_exact=True)
 
 
 def test_verdict_is_that_of_the_table(rep: paper.Reproduction) -> None:

@@ -53,8 +53,9 @@ Bit for bit. The tables depend on the runs alone, not on how a sweep was partiti
 log laid out (one file, shards, threads): means over runs take the runs sorted by run id
 (then log), the histograms behind p95 are merged as integer counts, sums over trace samples
 (:func:`turn_table_from_trace`) are exact (:func:`_exact_sum`, so the batches the trace is
-read in never change them), and aggregations run on polars' in-memory engine
-(:data:`ENGINE`).
+read in never change them), and every float mean and standard deviation of a group reduces
+the group's values in that row order (:mod:`wpsim.ordered`: polars' own ``mean()`` in a
+``group_by`` may merge partial sums in an order that varies between runs).
 """
 
 from __future__ import annotations
@@ -68,13 +69,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 import polars as pl
 
+from wpsim import ordered
+
 if TYPE_CHECKING:
     from wpsim.logs import Legs
 
-#: polars engine of the aggregations: its streaming engine (the "auto" choice of polars 2)
+#: polars engine of the aggregations. Its streaming engine (the "auto" choice of polars 2)
 #: combines partial group sums in an order that depends on its threads (the same runs gave
-#: tables differing in the last bits, 4 times in 40); the in-memory engine sums each group in
-#: row order.
+#: tables differing in the last bits, 4 times in 40); so may the in-memory engine (a lone
+#: ``mean()`` of 2 000 rows in 5 groups differed in 12 of 60 repeats with polars 2.2), which
+#: is why the float reductions are :mod:`wpsim.ordered`'s.
 ENGINE = "in-memory"
 #: Fixed point of the exact trace sums: values are summed as integers of 2^-64 (Int128).
 EXACT_SCALE = 2.0**64
@@ -206,7 +210,7 @@ def _by_run(lf: pl.LazyFrame, *more: str) -> pl.LazyFrame:
 def _mean_sd(column: str, name: str) -> list[pl.Expr]:
     """``name`` = mean of ``column`` and ``name_sd`` = its standard deviation, the pair that
     :func:`_finish` turns into a t-interval."""
-    return [pl.col(column).mean().alias(name), pl.col(column).std().alias(f"{name}_sd")]
+    return [ordered.mean(column).alias(name), ordered.std(column).alias(f"{name}_sd")]
 
 
 def _arrival_columns() -> list[pl.Expr]:
@@ -617,9 +621,9 @@ def _turn_groups(runs: pl.DataFrame, per_segment: pl.DataFrame, keys: list[str])
         .agg(
             pl.len().alias("segments"),
             pl.col("samples").sum().alias("samples"),
-            pl.col("seg_t").mean().alias("run_t"),
-            pl.col("seg_dv").mean().alias("run_dv"),
-            pl.col("effort").mean().alias("run_effort"),
+            ordered.mean("seg_t").alias("run_t"),
+            ordered.mean("seg_dv").alias("run_dv"),
+            ordered.mean("effort").alias("run_effort"),
             pl.col("max_t").max().alias("max_t"),
             *_safety_per_run(),
         )
@@ -694,12 +698,12 @@ def _safety_per_run() -> list[pl.Expr]:
     """Per run and bin: its turns' mean and max cut and overshoot, mean outside-corridor time
     and distance per segment, max deviation."""
     return [
-        pl.col("corner_cut").mean().alias("run_cut"),
-        pl.col("overshoot").mean().alias("run_over"),
+        ordered.mean("corner_cut").alias("run_cut"),
+        ordered.mean("overshoot").alias("run_over"),
         pl.col("corner_cut").max().alias("max_cut"),
         pl.col("overshoot").max().alias("max_over"),
-        pl.col("seg_out_t").mean().alias("run_out_t"),
-        pl.col("distance_outside_corridor").mean().alias("run_out_d"),
+        ordered.mean("seg_out_t").alias("run_out_t"),
+        ordered.mean("distance_outside_corridor").alias("run_out_d"),
         pl.col("max_path_deviation").max().alias("max_dev"),
     ]
 
@@ -742,9 +746,9 @@ def turn_table_from_trace(
         .agg(
             pl.len().alias("segments"),
             pl.col("samples").sum().alias("samples"),
-            pl.col("seg_t").mean().alias("run_t"),
-            pl.col("seg_dv").mean().alias("run_dv"),
-            pl.col("effort").mean().alias("run_effort"),
+            ordered.mean("seg_t").alias("run_t"),
+            ordered.mean("seg_dv").alias("run_dv"),
+            ordered.mean("effort").alias("run_effort"),
             pl.col("max_t").max().alias("max_t"),
         )
         .join(outcome, on=["source", "run"], how="left")
@@ -925,11 +929,11 @@ def recompute_metrics(runs: pl.DataFrame, trace: pl.LazyFrame) -> pl.DataFrame:
         .group_by(key, maintain_order=True)
         .agg(
             (pl.len() - 1).cast(pl.Int64).alias("steps"),
-            pl.col("cross_track").abs().sum().alias("_sum_t"),
-            (pl.col("v") - pl.col("v_ref")).abs().sum().alias("_sum_dv"),
+            ordered.total(pl.col("cross_track").abs()).alias("_sum_t"),  # in step order
+            ordered.total((pl.col("v") - pl.col("v_ref")).abs()).alias("_sum_dv"),
             pl.col("cross_track").abs().max().alias("max_cross_track"),
-            (pl.col("cross_track") ** 2).mean().sqrt().alias("rms_cross_track"),
-            pl.col("omega").diff().abs().sum().alias("angular_effort"),
+            ordered.mean(pl.col("cross_track") ** 2).sqrt().alias("rms_cross_track"),
+            ordered.total(pl.col("omega").diff().abs()).alias("angular_effort"),
             pl.col("dt").first().alias("_dt"),
             pl.col("arrived").first().alias("_arrived"),
         )
@@ -995,7 +999,7 @@ def report_turn_bins(
         .group_by("controller", "gain_set", "robot_model", "metric", "turn_lo", maintain_order=True)
         .agg(
             pl.len().cast(pl.UInt32).alias("n"),
-            pl.col("value").sum().alias("_sum"),
+            ordered.total("value").alias("_sum"),
             *_mean_sd("value", "mean"),
         )
         .collect(engine=ENGINE)

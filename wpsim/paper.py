@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import polars as pl
 
-from wpsim import defaults, paths
+from wpsim import defaults, ordered, paths
 from wpsim._types import F64
 from wpsim.controllers import CrossTrack, Standard
 from wpsim.errors import Pose
@@ -349,7 +349,7 @@ def table3(runs: pl.DataFrame, *, extra: Sequence[pl.Expr] = ()) -> pl.DataFrame
         e
         for m in METRICS
         for e in (
-            pl.col(m).mean().alias(m),
+            ordered.mean(m, ordered=False).alias(m),  # whatever the runs' order
             pl.col(m).min().alias(f"{m}_min"),
             pl.col(m).max().alias(f"{m}_max"),
         )
@@ -468,8 +468,8 @@ def reproduce_table3(
         runs,
         extra=[
             *(pl.col(m).filter(nominal).first().alias(f"{m}_nominal") for m in METRICS),
-            pl.col("saturated_fraction").mean().alias("saturated_fraction"),
-            pl.col("angular_effort").mean().alias("angular_effort"),
+            ordered.mean("saturated_fraction", ordered=False).alias("saturated_fraction"),
+            ordered.mean("angular_effort", ordered=False).alias("angular_effort"),
         ],
     ).select(
         "scenario",
@@ -842,7 +842,7 @@ class Sensitivity:
             counts = (
                 fails.group_by(axis, "scenario", "metric")
                 .len()
-                .sort("len", descending=True, maintain_order=True)
+                .sort("len", "scenario", "metric", descending=[True, False, False])
                 .with_columns(
                     (
                         pl.col("scenario").replace_strict(PAPER_LABELS)
@@ -882,7 +882,7 @@ class Sensitivity:
             self.comparisons.group_by("scenario", "metric")
             .agg((~pl.col("new_lower")).sum().cast(pl.Int64).alias("fails"), pl.len())
             .filter(pl.col("fails") > 0)
-            .sort("fails", descending=True)
+            .sort("fails", "scenario", "metric", descending=[True, False, False])
         )
 
 
@@ -921,7 +921,7 @@ def _sensitivity_cells(
             e
             for m in METRICS
             for e in (
-                pl.col(m).mean().alias(f"{m}"),
+                ordered.mean(m, ordered=False).alias(f"{m}"),
                 pl.col(m).min().alias(f"{m}_lo"),
                 pl.col(m).max().alias(f"{m}_hi"),
             )
@@ -1024,7 +1024,7 @@ def _sensitivity_settings(numbers: pl.DataFrame, comparisons: pl.DataFrame) -> p
         numbers.group_by(axes)
         .agg(
             pl.len().alias("n_numbers"),
-            (pl.col("log_ratio") ** 2).mean().sqrt().alias("residual"),
+            ordered.mean(pl.col("log_ratio") ** 2, ordered=False).sqrt().alias("residual"),
             pl.col("log_ratio").null_count().alias("_bad"),
             (pl.col("log_ratio").abs() <= log_match).sum().cast(pl.Int64).alias("within"),
             (pl.col("n_arrived") == pl.col("n_runs")).all().alias("all_arrived"),

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import polars as pl
 
-from wpsim import defaults
+from wpsim import defaults, ordered
 from wpsim.cli import UsageError
 from wpsim.commands import _common
 from wpsim.paper import (
@@ -277,7 +277,7 @@ def to_json(rep: Reproduction, elapsed: float) -> dict[str, object]:
     by_dt = (
         rep.runs.lazy()
         .group_by("scenario", "controller", "dt", maintain_order=True)
-        .agg(*(pl.col(m).mean().alias(m) for m in METRICS))
+        .agg(*(ordered.mean(m, ordered=False).alias(m) for m in METRICS))
         .collect()
         .to_dicts()
     )

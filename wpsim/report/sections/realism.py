@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from wpsim import analysis, mainjob
+from wpsim import analysis, mainjob, ordered
 from wpsim.paper import check_conclusion, table3
 from wpsim.report.context import Context
 from wpsim.report.inputs import PAPER_SCENARIOS, robot_model_of
@@ -293,11 +293,14 @@ def _random_stats(rand: pl.DataFrame) -> pl.DataFrame:
         rand.group_by("controller", "gains_label", "robot_model")
         .agg(
             pl.len().alias("n_runs"),
-            pl.col("mean_cross_track").mean().alias("ct"),
-            pl.col("mean_velocity_error").mean().alias("ve"),
-            pl.col("max_cross_track").mean().alias("max_t"),
-            pl.col("arrived").mean().alias("arrival"),
-            pl.col("time_to_goal").filter(pl.col("arrived")).mean().alias("ttg"),
+            # means over the runs whatever their order (wpsim.ordered)
+            ordered.mean("mean_cross_track", ordered=False).alias("ct"),
+            ordered.mean("mean_velocity_error", ordered=False).alias("ve"),
+            ordered.mean("max_cross_track", ordered=False).alias("max_t"),
+            ordered.mean("arrived", ordered=False).alias("arrival"),
+            ordered.mean(pl.col("time_to_goal").filter(pl.col("arrived")), ordered=False).alias(
+                "ttg"
+            ),
         )
         .sort("gains_label", "controller", "robot_model")
     )
