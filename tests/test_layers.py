@@ -37,6 +37,7 @@ LAYERS: dict[str, int] = {
     "wpsim.textformat": 0,
     "wpsim.configfile": 0,
     "wpsim.budget": 0,
+    "wpsim.ordered": 0,
     # logs
     "wpsim.logs": 1,
     # experiments
@@ -46,6 +47,7 @@ LAYERS: dict[str, int] = {
     "wpsim.analysis": 2,
     "wpsim.mainjob": 2,
     "wpsim.distributed": 2,
+    "wpsim.digests": 2,
     # report
     "wpsim.report": 3,
     # command line

@@ -12,10 +12,15 @@ Steps run on Dask (:mod:`wpsim.distributed`): each one task, started when the st
 ``--workers``, default: the cores of this machine); ``--scheduler ADDRESS`` runs them on the
 workers of an existing Dask cluster (which need wpsim and this directory at the same path).
 Each step's output goes to ``data/runs/logs/<step>.log``, and the last lines of a failed one
-are shown. At the end, the wall time of every step. Exit status 0 when every step
+are shown. At the end, the wall time of every step, and the digests of the results
+(:mod:`wpsim.digests`) in ``data/runs/digests.json``. Exit status 0 when every step
 succeeded, 1 when one failed (the others are stopped), 2 for a bad main-job file: every step's
 arguments are parsed by ``wpsim``'s own parser before anything runs. See :mod:`wpsim.mainjob`
 for the file's format.
+
+``wpsim reproduce --check FILE`` runs nothing: it digests the results on disk and compares
+them with FILE (another machine's ``digests.json``, or ``data/reference/digests.json``); it
+prints "same" or names the tables that differ (exit status 1), 2 for a bad FILE.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import argparse
 import os
 import sys
 
-from wpsim import distributed, mainjob
+from wpsim import digests, distributed, mainjob
 from wpsim.cli import COMMANDS, UsageError, parse_error
 from wpsim.progress import Progress
 
@@ -100,6 +105,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="print the steps' commands in file order and run nothing",
     )
     parser.add_argument(
+        "--check",
+        default=None,
+        metavar="FILE",
+        help="run nothing: digest the results on disk and compare them with FILE (a "
+        f"{digests.DEFAULT_FILE} of another run); print 'same' or the tables that differ",
+    )
+    parser.add_argument(
         "--progress",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -119,8 +131,26 @@ def load(file: str) -> mainjob.MainJob:
     return job
 
 
+def _about() -> dict[str, str]:
+    """What made a digests file (shown beside a difference, never compared)."""
+    from wpsim.report.inputs import sha256
+    from wpsim.report.reproducibility import git_commit, lock_file, versions
+
+    lock = lock_file()
+    have = versions()
+    return {
+        **{k: have[k] for k in ("python", "wpsim", "numpy", "numba", "polars") if k in have},
+        "git commit": git_commit(),
+        "lock file sha256": sha256(lock) if lock is not None else "none",
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     job = load(args.file)
+    if args.check is not None:  # a bad FILE: ValueError, exit status 2
+        lines, same = digests.check(digests.job_files(job), args.check, about=_about())
+        print("\n".join(lines))
+        return 0 if same else 1
     only = None
     if args.only is not None:
         only = [name.strip() for name in args.only.split(",") if name.strip()]
@@ -145,4 +175,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"wpsim reproduce: error: {exc}", file=sys.stderr)
         return 1
     print(f"reproduce: {result.timings()}")
+    found = digests.job_digests(digests.job_files(job))
+    digests.write(digests.DEFAULT_FILE, found, about=_about())
+    print(f"digests of {len(found)} result tables in {digests.DEFAULT_FILE}")
     return 0
