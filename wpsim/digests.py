@@ -54,13 +54,15 @@ __all__ = [
     "file_tables",
     "frame_digest",
     "job_digests",
+    "job_file",
     "job_files",
     "json_digest",
     "read",
     "write",
 ]
 
-#: Where ``wpsim reproduce`` writes the digests of its run (relative to the repository's top).
+#: Where ``wpsim reproduce`` writes the digests of the shipped main job's run (relative to the
+#: repository's top): :func:`job_file` of ``data/main.toml``.
 DEFAULT_FILE = "data/runs/digests.json"
 #: The ``format`` field of a digests file.
 FORMAT = "wpsim-digests-1"
@@ -241,6 +243,12 @@ def job_files(job: MainJob) -> list[str]:
             where = step.option("--out") or DEFAULT_OUT
             add(os.path.join(where, default_stem(controller, seed) + ".json"))
     return out
+
+
+def job_file(job: MainJob) -> str:
+    """Where ``wpsim reproduce`` writes ``job``'s digests: ``digests.json`` beside its logs
+    directory (``data/runs/digests.json`` for ``logs = "data/runs/logs"``)."""
+    return os.path.join(os.path.dirname(os.path.normpath(job.logs)), "digests.json")
 
 
 def job_digests(files: Sequence[str]) -> dict[str, str]:

@@ -13,10 +13,10 @@ Steps run on Dask (:mod:`wpsim.distributed`): each one task, started when the st
 workers of an existing Dask cluster (which need wpsim and this directory at the same path).
 Each step's output goes to ``data/runs/logs/<step>.log``, and the last lines of a failed one
 are shown. At the end, the wall time of every step, and the digests of the results
-(:mod:`wpsim.digests`) in ``data/runs/digests.json``. Exit status 0 when every step
-succeeded, 1 when one failed (the others are stopped), 2 for a bad main-job file: every step's
-arguments are parsed by ``wpsim``'s own parser before anything runs. See :mod:`wpsim.mainjob`
-for the file's format.
+(:mod:`wpsim.digests`) in ``data/runs/digests.json`` (beside the logs directory). Exit status
+0 when every step succeeded, 1 when one failed (the others are stopped), 2 for a bad main-job
+file: every step's arguments are parsed by ``wpsim``'s own parser before anything runs. See
+:mod:`wpsim.mainjob` for the file's format.
 
 ``wpsim reproduce --check FILE`` runs nothing: it digests the results on disk and compares
 them with FILE (another machine's ``digests.json``, or ``data/reference/digests.json``); it
@@ -176,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     print(f"reproduce: {result.timings()}")
     found = digests.job_digests(digests.job_files(job))
-    digests.write(digests.DEFAULT_FILE, found, about=_about())
-    print(f"digests of {len(found)} result tables in {digests.DEFAULT_FILE}")
+    if found:
+        digests.write(digests.job_file(job), found, about=_about())
+        print(f"digests of {len(found)} result tables in {digests.job_file(job)}")
     return 0
