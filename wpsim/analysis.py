@@ -51,9 +51,11 @@ the samples, so it differs from that by at most half a bin, 2^-9 = 0.2 % (checke
 
 Bit for bit. The tables depend on the runs alone, not on how a sweep was partitioned or its
 log laid out (one file, shards, threads): means over runs take the runs sorted by run id
-(then log), the histograms behind p95 are merged as integer counts, and aggregations run on
-polars' in-memory engine (:data:`ENGINE`). The intervals' quantiles are scipy's
-(``scipy.stats``).
+(then log), the histograms behind p95 are merged as integer counts, every float mean and
+standard deviation of a group reduces the group's values in that row order (:mod:`wpsim.ordered`:
+polars' own ``mean()`` in a ``group_by`` may merge partial sums in an order that varies between
+runs), and aggregations run on polars' in-memory engine (:data:`ENGINE`). The intervals'
+quantiles are scipy's (``scipy.stats``).
 """
 
 from __future__ import annotations
@@ -67,13 +69,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 import polars as pl
 
+from wpsim import ordered
+
 if TYPE_CHECKING:
     from wpsim.logs import Legs
 
-#: polars engine of the aggregations: its streaming engine (the "auto" choice of polars 2)
+#: polars engine of the aggregations. Its streaming engine (the "auto" choice of polars 2)
 #: combines partial group sums in an order that depends on its threads (the same runs gave
-#: tables differing in the last bits, 4 times in 40); the in-memory engine sums each group in
-#: row order.
+#: tables differing in the last bits, 4 times in 40); so may the in-memory engine (a lone
+#: ``mean()`` of 2 000 rows in 5 groups differed in 12 of 60 repeats with polars 2.2), which
+#: is why the float reductions are :mod:`wpsim.ordered`'s.
 ENGINE = "in-memory"
 #: Default turn-bin width, degrees.
 BIN_WIDTH = 10.0
@@ -128,7 +133,7 @@ def _by_run(lf: pl.LazyFrame, *more: str) -> pl.LazyFrame:
 def _mean_sd(column: str, name: str) -> list[pl.Expr]:
     """``name`` = mean of ``column`` and ``name_sd`` = its standard deviation, the pair that
     :func:`_finish` turns into a t-interval."""
-    return [pl.col(column).mean().alias(name), pl.col(column).std().alias(f"{name}_sd")]
+    return [ordered.mean(column).alias(name), ordered.std(column).alias(f"{name}_sd")]
 
 
 def _with_ci(*names: str) -> tuple[str, ...]:
@@ -418,9 +423,9 @@ def summarise_turns(
         .agg(
             pl.len().alias("segments"),
             pl.col("samples").sum().alias("samples"),
-            pl.col("seg_t").mean().alias("run_t"),
-            pl.col("seg_dv").mean().alias("run_dv"),
-            pl.col("effort").mean().alias("run_effort"),
+            ordered.mean("seg_t").alias("run_t"),
+            ordered.mean("seg_dv").alias("run_dv"),
+            ordered.mean("effort").alias("run_effort"),
             pl.col("max_t").max().alias("max_t"),
             *(_safety_per_run() if safety else ()),
         )
@@ -496,12 +501,12 @@ def _safety_per_run() -> list[pl.Expr]:
     """Per run and bin: its turns' mean and max cut and overshoot, mean outside-corridor time
     and distance per segment, max deviation."""
     return [
-        pl.col("corner_cut").mean().alias("run_cut"),
-        pl.col("overshoot").mean().alias("run_over"),
+        ordered.mean("corner_cut").alias("run_cut"),
+        ordered.mean("overshoot").alias("run_over"),
         pl.col("corner_cut").max().alias("max_cut"),
         pl.col("overshoot").max().alias("max_over"),
-        pl.col("seg_out_t").mean().alias("run_out_t"),
-        pl.col("distance_outside_corridor").mean().alias("run_out_d"),
+        ordered.mean("seg_out_t").alias("run_out_t"),
+        ordered.mean("distance_outside_corridor").alias("run_out_d"),
         pl.col("max_path_deviation").max().alias("max_dev"),
     ]
 
