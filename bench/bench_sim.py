@@ -6,22 +6,29 @@ two, "batched" is the batched path with the same law in numpy (``examples/my_bat
 Each stores ``ns_per_robot_step`` (the benchmark's clock: CPU seconds under ``nox -s bench``,
 so for "fused-2" the CPU time of both threads), ``wall_ns_per_robot_step`` (wall clock, min of
 3 extra runs: what two threads buy), ``threads``, ``lanes``, and the ratios to references
-measured in the same session: ``speedup`` against the scalar reference (tests/reference.py) and
-``speedup_vs_batched_numpy`` against the batched path at the same N.
+measured in the same session: ``speedup`` against the scalar reference (tests/reference.py),
+``speedup_vs_batched_numpy`` against the batched path at the same N, and for the fused kernel
+``ratio_to_minimal`` against :func:`minimal_step`, the floor of a fused step on this machine (eq. 8,
+the selector, soft limits, the wheel clip, eq. 12/13's sums and the Euler update in one numba
+loop: no safety metrics, no trace, no lanes to refill).
 
 ``bench_peer[name]``: every built-in controller and variant at N = 4096 (its own default gains,
 one thread), with ``ratio_to_eq8`` against eq. 8 measured in the same session.
 
 Compilation is measured in ``bench/bench_compile.py``.
 
-Targets (issue 12): ≤ 12 ns per robot-step at N = 16 384 on one core, ≤ 7 ns on two (wall);
-≤ 1 µs per step at N = 1; every peer within 2× of eq. 8.
+Targets (issues 12, 21): ≤ 12 ns per robot-step at N = 16 384 on one core with the default
+metrics (the safety metrics on), where issue 21 measured 9.2 ns for a minimal fused step
+(``ratio_to_minimal`` ≤ 1.30); ≤ 7 ns on two (wall); ≤ 1 µs per step at N = 1; every peer
+within 2× of eq. 8.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
+import numba
 import numpy as np
 import pytest
 
@@ -53,6 +60,90 @@ def _wall_ns(fn, robot_steps: int) -> float:
     return best / robot_steps * 1e9
 
 
+@numba.njit(cache=True, nogil=True)
+def minimal_step(xy, n, k1, k2, v_r, v_max, w_max, wheel_max, a_v, a_w, b_v, b_w, dt, tol2, n_max):
+    """Eq. 8 on ``n`` identical robots along the polyline ``xy`` (M, 2), every robot in one
+    loop per step: selector (eq. 11), errors (eq. 3, 9), the law, soft limits, eq. 7 and the
+    wheel clip, eq. 5, the sums of eq. 12 and 13, forward Euler with the heading kept as a unit
+    vector and rotated by a Taylor polynomial (as the kernel does). Returns (robot-steps, Σ|T|)."""
+    x = np.full(n, xy[0, 0])
+    y = np.full(n, xy[0, 1])
+    h0 = math.atan2(xy[1, 1] - xy[0, 1], xy[1, 0] - xy[0, 0])
+    cs = np.full(n, math.cos(h0))
+    sn = np.full(n, math.sin(h0))
+    k = np.ones(n, np.int64)
+    alive = np.ones(n, np.bool_)
+    sum_t = np.zeros(n)
+    sum_dv = np.zeros(n)
+    last = xy.shape[0] - 1
+    steps = 0
+    for _step in range(n_max):
+        running = 0
+        for i in range(n):
+            if not alive[i]:
+                continue
+            running += 1
+            c = cs[i]
+            s = sn[i]
+            dx = xy[k[i], 0] - x[i]
+            dy = xy[k[i], 1] - y[i]
+            while dx * dx + dy * dy <= tol2 and k[i] < last:
+                k[i] += 1
+                dx = xy[k[i], 0] - x[i]
+                dy = xy[k[i], 1] - y[i]
+            if dx * dx + dy * dy <= tol2:
+                alive[i] = False
+                continue
+            sx = xy[k[i], 0] - xy[k[i] - 1, 0]
+            sy = xy[k[i], 1] - xy[k[i] - 1, 1]
+            inv = 1.0 / math.sqrt(sx * sx + sy * sy)
+            cross = (sx * dy - sy * dx) * inv
+            d = math.sqrt(dx * dx + dy * dy)
+            cos_e = (c * dx + s * dy) / d
+            sin_e = (c * dy - s * dx) / d
+            v = min(max(v_r * cos_e, 0.0), v_max)
+            w = min(max(v_r * (k1 * cross + k2 * sin_e), -w_max), w_max)
+            wr = min(max(a_v * v + a_w * w, -wheel_max), wheel_max)
+            wl = min(max(a_v * v - a_w * w, -wheel_max), wheel_max)
+            v = b_v * (wr + wl)
+            w = b_w * (wr - wl)
+            sum_t[i] += abs(cross)
+            sum_dv[i] += abs(v - v_r)
+            x[i] += v * dt * c
+            y[i] += v * dt * s
+            a = w * dt
+            u = a * a
+            ca = 1.0 - u * (0.5 - u * (1.0 / 24.0))
+            sa = a * (1.0 - u * (1.0 / 6.0 - u * (1.0 / 120.0)))
+            cs[i] = c * ca - s * sa
+            sn[i] = s * ca + c * sa
+        steps += running
+        if running == 0:
+            break
+    return steps, sum_t.sum() + 0.0 * sum_dv.sum()
+
+
+@pytest.fixture(scope="session")
+def minimal_step_ns(turn_135) -> float:
+    """ns per robot-step of :func:`minimal_step` at N = 16 384 on the 3π/4 turn (min of 3),
+    this session: the floor of a fused step on this machine."""
+    from wpsim.robot import PAPER
+
+    r = PAPER
+    d_w, w_t = r.wheel_diameter, r.wheel_track
+    args = (1.51, 45.84, r.v_ref, r.v_max, r.omega_max, r.wheel_speed_max)
+    args += (2.0 / d_w, w_t / d_w, d_w / 4.0, d_w / (2.0 * w_t), 0.01, 100.0, 100_000)
+    xy = np.ascontiguousarray(turn_135.waypoints)
+    minimal_step(xy, 4, *args)  # compile (or load)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.process_time()
+        steps, total = minimal_step(xy, 16384, *args)
+        best = min(best, (time.process_time() - t0) / steps * 1e9)
+    assert math.isfinite(total)
+    return best
+
+
 @pytest.fixture(scope="session")
 def batched_numpy_ns(turn_135):
     """ns per robot-step (CPU) of the batched numpy path at N, measured once per session."""
@@ -72,7 +163,7 @@ def batched_numpy_ns(turn_135):
 
 @pytest.mark.parametrize("n", SIZES)
 @pytest.mark.parametrize("engine", ENGINES)
-def bench_simulator(benchmark, turn_135, scalar_reference_ns, batched_numpy_ns, engine, n):
+def bench_simulator(benchmark, request, turn_135, scalar_reference_ns, batched_numpy_ns, engine, n):
     benchmark.group = "simulator"
     ctrl = _controller(engine)
     n_run = min(n, UNTIMED_N) if benchmark.disabled else n
@@ -110,6 +201,10 @@ def bench_simulator(benchmark, turn_135, scalar_reference_ns, batched_numpy_ns, 
     reference = batched_numpy_ns(n)
     info["batched_numpy_ns_per_robot_step"] = reference
     info["speedup_vs_batched_numpy"] = reference / ns
+    if engine.startswith("fused"):
+        floor = request.getfixturevalue("minimal_step_ns")
+        info["minimal_step_ns_per_robot_step"] = floor
+        info["ratio_to_minimal"] = ns / floor
 
 
 def bench_scalar_reference(benchmark, turn_135):
