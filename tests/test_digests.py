@@ -134,7 +134,8 @@ def test_job_files_name_every_result_of_the_main_job() -> None:
     job = MainJob.from_toml(ROOT / "data" / "main.toml")
     files = digests.job_files(job)
     assert len(files) == len(set(files))
-    assert set(job.report_inputs) <= set(files)
+    assert job.report is not None
+    assert set(job.report.inputs) <= set(files)
     assert "data/runs/peers/tune-new-seed0.json" in files  # named by the random sweep's --tuned
     assert "data/runs/tune-new-seed0.json" not in files  # the same tuning as its .mcap log
     assert digests.job_file(job) == digests.DEFAULT_FILE  # beside the steps' logs directory

@@ -225,7 +225,7 @@ def job_files(job: MainJob) -> list[str]:
     from wpsim.tune.config import DEFAULT_OUT
     from wpsim.tune.run import default_stem
 
-    out = list(job.report_inputs)
+    out = list(job.report.inputs if job.report is not None else ())
 
     def add(f: str) -> None:
         f = f.strip()
