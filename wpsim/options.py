@@ -14,7 +14,7 @@ from wpsim import configfile, defaults, paths
 from wpsim.configfile import Key
 from wpsim.kernel.safety import DEFAULT_CORRIDOR
 from wpsim.paths import RandomPolylineSpec
-from wpsim.robot import PRESETS
+from wpsim.robot import parse_robot
 from wpsim.sim import INTEGRATORS
 
 __all__ = [
@@ -92,11 +92,15 @@ INTEGRATOR = Key(
     group=SETTINGS,
     name="integrator",
 )
-#: The robot's parameters, a key of :data:`wpsim.robot.PRESETS`.
+#: The robot (:func:`wpsim.robot.parse_robot`): a preset, a robot file, or (in a file) a table.
 ROBOT = Key(
-    "robot parameters (default paper: Table II, mm and mm/s, wheel limit 5 rad/s)",
-    default="paper",
-    choices=sorted(PRESETS),
+    "the robot: a preset (paper: Table II, w_T 54 mm, v_r 40 mm/s; turtlebot3: ROBOTIS "
+    "TurtleBot3 Burger, w_T 160 mm, v_r 110 mm/s), a robot file FILE.toml, or either with "
+    ",KEY=VALUE overrides (paper,v-ref=60); keys, units and sources: docs/robots.md "
+    "(default paper)",
+    parse_robot,
+    "paper",
+    metavar="NAME|FILE.toml",
     name="robot",
 )
 #: Half-width of the safety metrics' corridor, mm (:mod:`wpsim.kernel.safety`).

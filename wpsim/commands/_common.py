@@ -15,11 +15,14 @@ the paper preset's: mm, mm/s, rad (start heading), rad/s, s; turn angles are in 
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Sequence
 
 from wpsim.options import DT, INTEGRATOR, T_MAX, TOLERANCE
+from wpsim.robot import Platform
 from wpsim.sim import SimSettings
 
-__all__ = ["SETTINGS", "UsageError", "settings_from_args"]
+__all__ = ["SETTINGS", "UsageError", "settings_from_args", "warn", "warn_default_gains"]
 
 #: One run's settings: ``--dt`` (s), ``--tolerance`` (mm), ``--t-max`` (s, None for the
 #: simulator's bound), ``--integrator``.
@@ -42,3 +45,32 @@ def settings_from_args(args: argparse.Namespace, *, dt: float | None = None) -> 
         t_max=None if args.t_max is None else float(args.t_max),
         integrator=args.integrator,
     )
+
+
+def warn(args: argparse.Namespace, message: str) -> None:
+    """Print ``wpsim COMMAND: warning: message`` on stderr (the work goes on)."""
+    print(f"wpsim {args.command}: warning: {message}", file=sys.stderr)
+
+
+def default_gains_warning(platform: Platform, controllers: Sequence[str]) -> str | None:
+    """Why the default gains of ``controllers`` may not suit ``platform`` (None on the paper's
+    robot, or with no controller at its default gains): every controller's defaults are
+    tuned for Table II's robot, in mm (the paper's k2 is in 1/mm^2, k3 in 1/mm)."""
+    if platform.is_paper or not controllers:
+        return None
+    which = ", ".join(controllers)
+    return (
+        f"the default gains of {which} are tuned for the paper's robot (Table II: w_T 54 mm, "
+        f"v_r 40 mm/s; gains in mm units, such as k2 in 1/mm^2); robot {platform.name} is "
+        f"another robot: tune them for it (wpsim tune --robot {platform.spec or platform.name} "
+        f"--controller {controllers[0]})"
+    )
+
+
+def warn_default_gains(
+    args: argparse.Namespace, platform: Platform, controllers: Sequence[str]
+) -> None:
+    """:func:`warn` :func:`default_gains_warning`, if any."""
+    message = default_gains_warning(platform, controllers)
+    if message is not None:
+        warn(args, message)

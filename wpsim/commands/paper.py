@@ -20,6 +20,7 @@ import polars as pl
 from wpsim import configfile, defaults
 from wpsim.commands import _common
 from wpsim.configfile import Key, switch
+from wpsim.options import ROBOT
 from wpsim.paper import (
     CONTROLLERS,
     METRICS,
@@ -27,6 +28,7 @@ from wpsim.paper import (
     Reproduction,
     reproduce_table3,
 )
+from wpsim.robot import label
 from wpsim.textformat import text_table
 
 #: Time steps run by default, s.
@@ -69,6 +71,7 @@ FLAGS: tuple[Key, ...] = (
         metavar="N",
         name="perturbations",
     ),
+    ROBOT,
     switch("json", "print one JSON object", exclusive="to"),
     switch("markdown", "print Markdown", exclusive="to"),
     switch("check", "exit with status 1 if the paper's conclusion does not hold on the means"),
@@ -84,8 +87,13 @@ def run(args: argparse.Namespace) -> int:
         raise _common.UsageError(f"--perturbations must be >= 0, got {args.perturbations}")
     settings = _common.settings_from_args(args, dt=args.dt[0])
     began = time.perf_counter()
+    _common.warn_default_gains(args, args.robot, CONTROLLERS)
     rep = reproduce_table3(
-        settings=settings, dts=args.dt, perturbations=args.perturbations, leg=args.leg
+        settings=settings,
+        dts=args.dt,
+        perturbations=args.perturbations,
+        leg=args.leg,
+        robot=args.robot.robot,
     )
     elapsed = time.perf_counter() - began
     if args.json:
@@ -133,10 +141,12 @@ def _settings_lines(rep: Reproduction) -> list[str]:
     else:
         starts = "on waypoint 0 facing waypoint 1 (no perturbations)"
     r = rep.robot
+    name = label(r)
+    which = "paper preset (Table II" if name == "paper" else f"{name} ("
     return [
-        f"robot: paper preset (Table II: w_T {r.wheel_track:g} mm, d_w {r.wheel_diameter:g} mm, "
+        f"robot: {which}: w_T {r.wheel_track:g} mm, d_w {r.wheel_diameter:g} mm, "
         f"v_r {r.v_ref:g} mm/s, v in [{r.v_min:g}, {r.v_max:g}] mm/s, |omega| <= "
-        f"{r.omega_max:g} rad/s; wheel limit {r.wheel_speed_max:g} rad/s)",
+        f"{r.omega_max:g} rad/s; wheel limit {r.wheel_speed_max:.4g} rad/s)",
         f"gains (the paper's point A): {gains}",
         f"dt: {', '.join(f'{d:g}' for d in rep.dts)} s; tolerance d_T: {s.tolerance:g} mm; "
         f"turn legs: {rep.leg:g} mm; integrator: {s.integrator}",

@@ -52,7 +52,8 @@ from wpsim.metrics import METRIC_COLUMNS
 from wpsim.options import CORRIDOR, ROBOT, SPEC_KEYS, in_group
 from wpsim.paths import Polyline
 from wpsim.realism import PARAMETERS, PRESETS, Parameter, Realism, model, parse_value
-from wpsim.robot import PRESETS as ROBOTS
+from wpsim.robot import PARAMETERS as ROBOT_PARAMETERS
+from wpsim.robot import Platform, describe
 from wpsim.sim import SimResult, SimSettings, simulate
 from wpsim.sweep import random_spec
 from wpsim.textformat import text_table
@@ -177,10 +178,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def realism_from_args(args: argparse.Namespace, dt: float) -> Realism:
-    """The :class:`Realism` of the robot-model flags (``--robot-model`` and one per parameter),
-    checked against the
+    """The :class:`Realism` of the robot-model flags (``--robot-model`` and one per parameter,
+    over the realistic model of ``--robot`` for a model other than ideal), checked against the
     time step ``dt`` (s). Raises UsageError (one line) for a bad combination."""
-    overrides = {
+    platform: Platform = args.robot
+    overrides = dict(platform.realistic) if args.robot_model != "ideal" else {}
+    overrides |= {
         p.name: getattr(args, f"rm_{p.name}")
         for p in (*PARAMETERS, NOISE_SEED)
         if getattr(args, f"rm_{p.name}", None) is not None
@@ -285,9 +288,12 @@ def run(args: argparse.Namespace) -> int:
     controller = get(args.controller)
     gains = parse_gains(args.gains, controller)
     settings = dataclasses.replace(_common.settings_from_args(args), corridor=args.corridor)
-    robot = ROBOTS[args.robot]
+    platform: Platform = args.robot
+    robot = platform.robot
     start = start_from_args(args)
     realism = realism_from_args(args, settings.dt)
+    if args.gains is None:
+        _common.warn_default_gains(args, platform, (controller.name,))
     if not realism.is_ideal and _compiled_law(controller) is None:
         raise _common.UsageError(
             f"--robot-model {realism.label}: controller {controller.name!r} has no compiled law "
@@ -318,10 +324,12 @@ def run(args: argparse.Namespace) -> int:
     lines = [
         f"controller {result.controller} ({gains_txt}) on {path.name}: "
         f"{path.n_waypoints} waypoints, {path.length:.6g} mm",
-        f"robot {args.robot}; dt {settings.dt:g} s; tolerance d_T {settings.tolerance:g} mm; "
+        f"robot {platform.name}; dt {settings.dt:g} s; tolerance d_T {settings.tolerance:g} mm; "
         f"t_max {t_max:.6g} s ({t_max_rule}); integrator {settings.integrator}; "
         f"corridor +-{settings.corridor:g} mm",
     ]
+    if not platform.is_paper:
+        lines.append(f"robot {platform.name}: {describe(robot)}")
     if not realism.is_ideal:
         params = ", ".join(
             f"{k} {_format_value(v)}" for k, v in realism_record(realism).items() if k != "name"
@@ -369,8 +377,9 @@ def _json_record(
         "t_max_rule": t_max_rule,
         "integrator": settings.integrator,
         "corridor": settings.corridor,
-        "robot": args.robot,
+        "robot": args.robot.name,
     }
+    record["robot"] = {"name": args.robot.name, **dataclasses.asdict(args.robot.robot)}
     record["robot_model"] = realism_record(realism)
     record["kernel"] = {
         "engine": result.engine,
@@ -387,6 +396,7 @@ def _json_record(
             "settings.corridor": "mm",
             "kernel.compile_seconds": "s",
         }
+        | {f"robot.{p.name}": p.unit for p in ROBOT_PARAMETERS}
         | {f"robot_model.{p.name}": p.unit for p in PARAMETERS if p.unit}
     )
     return record

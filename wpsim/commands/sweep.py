@@ -27,6 +27,7 @@ from wpsim.commands import _common
 from wpsim.configfile import Key, positional, switch
 from wpsim.options import PROGRESS, in_group
 from wpsim.progress import Progress
+from wpsim.robot import parse_robot
 from wpsim.sweep import SweepConfig, SweepKeys, run_sweep
 
 HELP = "simulate many runs and log them all to one MCAP file"
@@ -116,6 +117,10 @@ def _command_line(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    at_defaults = [
+        c for c in config.controllers if any(g == "default" for g, _ in config.gain_sets(c))
+    ]
+    _common.warn_default_gains(args, parse_robot(config.robot), at_defaults)
     progress = Progress(0, enabled=args.progress, label=f"sweep {config.name}")
     try:
         result = run_sweep(

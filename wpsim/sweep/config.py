@@ -31,10 +31,10 @@ from wpsim.configfile import option
 from wpsim.controllers import compiled_law
 from wpsim.logs.mcapio import ZSTD_LEVEL
 from wpsim.logs.schemas import trace_mode
-from wpsim.options import CORRIDOR, RANDOM_SPECS, SETTINGS, SPEC_KEYS, T_MAX, in_group
+from wpsim.options import CORRIDOR, RANDOM_SPECS, ROBOT, SETTINGS, SPEC_KEYS, T_MAX, in_group
 from wpsim.paths import RandomPolylineSpec
 from wpsim.realism import PRESETS as REALISM_PRESETS
-from wpsim.robot import PRESETS
+from wpsim.robot import PAPER, Robot, check_usable, parse_robot
 from wpsim.sim import INTEGRATORS
 from wpsim.sweep.keys import (
     Seeds,
@@ -49,6 +49,8 @@ from wpsim.sweep.keys import (
     random_spec,
     read_tuned,
     realism_written,
+    robot_realism,
+    robot_written,
     seeds_written,
 )
 from wpsim.sweep.plan import TURN, SweepPlan, turn_deg
@@ -242,10 +244,13 @@ class SweepConfig(SweepPlan):
         group=SETTINGS,
     )
     corridor: float = option(CORRIDOR.default, like=CORRIDOR, group=SETTINGS)
-    robot: str = option(
-        "paper", "robot parameters (default paper: Table II)", choices=sorted(PRESETS),
+    robot: Robot = option(
+        PAPER,
+        like=ROBOT,
         group=SETTINGS,
-    )  # fmt: skip
+        build=lambda v: parse_robot(v).robot,
+        write=robot_written,
+    )
     robot_models: tuple[str, ...] = option(
         ("ideal",),
         "robot models, a sweep axis: ideal (the paper's), realistic (an e-puck-like robot: "
@@ -305,8 +310,9 @@ class SweepConfig(SweepPlan):
             raise ValueError(
                 f"heading-offsets must be finite numbers (rad): {self.heading_offsets}"
             )
-        if self.robot not in PRESETS:
-            raise ValueError(f"robot: unknown preset {self.robot!r}; choose {', '.join(PRESETS)}")
+        if not isinstance(self.robot, Robot):
+            raise ValueError(f"robot must be a wpsim.robot.Robot, got {self.robot!r}")
+        check_usable(self.robot)
         if not isinstance(self.batch_size, int) or self.batch_size < 1:
             raise ValueError(f"batch-size must be an integer >= 1, got {self.batch_size!r}")
         if not (math.isfinite(self.pose_rate) and self.pose_rate >= 0):
@@ -464,7 +470,11 @@ class SweepConfig(SweepPlan):
                 )
         spec, spec_name = random_spec(keys.spec, *ranges)
         name = default_name if keys.name is None else keys.name
-        return cls(**configfile.built(cls, keys, spec=spec, spec_name=spec_name, name=name))
+        given = dict(spec=spec, spec_name=spec_name, name=name)
+        platform = parse_robot(keys.value("robot"))
+        if any(m != "ideal" for m in keys.value("robot_models")):
+            given["realism"] = robot_realism(platform, keys.value("realism"))
+        return cls(**configfile.built(cls, keys, **given))
 
     def to_options(self, *, record: bool = False) -> dict[str, object]:
         """The configuration under the names of the keys (and flags), None left out; with

@@ -1,7 +1,7 @@
 """The values of a sweep's keys that need more than a parser of :mod:`wpsim.configfile`:
 seeds (a range kept lazy), tuning summaries (``tuned``), gain tables, the random-polyline
-distribution, robot-model overrides, and the engine keys ``workers`` and ``scheduler``
-(shared with the tuning file)."""
+distribution, the robot and the robot-model overrides, and the engine keys ``workers`` and
+``scheduler`` (shared with the tuning file)."""
 
 from __future__ import annotations
 
@@ -18,6 +18,9 @@ from wpsim.configfile import Key
 from wpsim.options import RANDOM_SPECS
 from wpsim.paths import RandomPolylineSpec
 from wpsim.realism import PARAMETERS as REALISM_PARAMETERS
+from wpsim.realism import REALISTIC
+from wpsim.robot import PARAMETERS as ROBOT_PARAMETERS
+from wpsim.robot import REALISTIC_OVERRIDES, Platform, Robot, label
 
 __all__ = [
     "WHERE",
@@ -33,6 +36,8 @@ __all__ = [
     "random_spec",
     "read_tuned",
     "realism_written",
+    "robot_realism",
+    "robot_written",
     "seeds_written",
 ]
 
@@ -211,6 +216,29 @@ def realism_written(pairs: tuple[tuple[str, object], ...]) -> dict[str, object]:
     as "none")."""
     keys = {p.name: p.key for p in REALISM_PARAMETERS}
     return {keys[k]: "none" if v is None else v for k, v in pairs}
+
+
+def robot_written(robot: Robot) -> object:
+    """The robot as a sweep or tuning file writes it: a preset's name, else the table of its
+    body parameters (its realistic model is in the ``realism`` key, :func:`robot_realism`)."""
+    name = label(robot)
+    if name != "custom":
+        return name
+    return {p.key: getattr(robot, p.name) for p in ROBOT_PARAMETERS}
+
+
+def robot_realism(
+    platform: Platform, given: tuple[tuple[str, object], ...]
+) -> tuple[tuple[str, object], ...]:
+    """The robot-model overrides of every model but ideal: the platform's realistic model
+    with ``given`` (the ``realism`` key) on top, as (field, value) pairs. Reading back what a
+    file writes (the robot as :func:`robot_written` names it, these overrides as ``realism``)
+    gives them again: a preset's own overrides that the platform does not have are pinned to
+    the realistic preset's values."""
+    mine = dict(platform.realistic) | dict(given)
+    written = dict(REALISTIC_OVERRIDES.get(label(platform.robot), ()))
+    pinned = {k: getattr(REALISTIC, k) for k in written if k not in mine}
+    return tuple((mine | pinned).items())
 
 
 #: Where the work runs (:mod:`wpsim.distributed`): the group of ``--workers`` and

@@ -20,7 +20,6 @@ from wpsim.logs.schemas import trace_mode
 from wpsim.paths import Polyline
 from wpsim.realism import IDEAL, Realism
 from wpsim.realism import model as realism_model
-from wpsim.robot import PRESETS
 from wpsim.sim import SimSettings
 
 __all__ = [
@@ -211,7 +210,7 @@ class SweepPlan:
     def cost(self) -> budget.Cost:
         """What the sweep would cost, estimated from the configuration alone in a few
         microseconds (see :mod:`wpsim.budget`): robot-steps bounded by each run's time limit."""
-        robot = PRESETS[self.robot]
+        robot = self.robot
         per_path = (
             sum(len(self.gain_sets(c)) for c in self.controllers)
             * len(self.heading_offsets)

@@ -11,7 +11,6 @@ import subprocess
 
 import numpy as np
 
-from wpsim.robot import PRESETS
 from wpsim.sweep.config import SweepConfig
 
 __all__ = ["git_commit", "provenance"]
@@ -46,7 +45,7 @@ def provenance(config: SweepConfig) -> dict[str, str]:
     from wpsim import __version__
 
     sha, dirty = git_commit()
-    robot = PRESETS[config.robot]
+    robot = config.robot
     return {
         "wpsim_version": __version__,
         "git_commit": sha,

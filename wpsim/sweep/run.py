@@ -24,7 +24,7 @@ from wpsim.logs import robot_fields
 from wpsim.metrics import RunMetrics
 from wpsim.paths import PathBatch
 from wpsim.progress import Progress
-from wpsim.robot import PRESETS, Robot
+from wpsim.robot import Robot
 from wpsim.sim import SimSettings, simulate
 from wpsim.sweep.config import SweepConfig
 from wpsim.sweep.plan import SIM_THREADS, RunSpec, in_process_seconds, plan
@@ -100,7 +100,7 @@ def simulate_batch(
     metrics. Continuous batching: the kernel keeps its lanes full from the batch's queue and
     hands over each run as it completes (logged at once; see BatchSink.complete). One kernel
     thread (:data:`SIM_THREADS`), whoever runs the batch."""
-    robot = PRESETS[config.robot]
+    robot = config.robot
     ctrl = controllers.get(group[0].controller)
     dt = group[0].dt
     settings = config.settings(dt, group[0].tolerance)

@@ -33,7 +33,7 @@ from wpsim.paths import Polyline
 from wpsim.realism import IDEAL, Realism
 from wpsim.realism import PRESETS as REALISM_PRESETS
 from wpsim.realism import model as realism_model
-from wpsim.robot import PAPER, PRESETS, Robot
+from wpsim.robot import PAPER, Robot, parse_robot
 from wpsim.sim import SimSettings
 from wpsim.sweep import SweepConfig, engine_keys, random_spec
 from wpsim.tune.mopso import ALGORITHM_LABELS, ALGORITHMS, DEFAULT_ALGORITHM
@@ -420,7 +420,8 @@ class TuneKeys(configfile.Keys):
                 f"--n-paths only applies to --scenario random, not to {_chosen(scenario)}"
             )
         spec = random_spec(self.spec, self.n_waypoints, self.segment_length, self.turn_range)[0]
-        robot = PRESETS[self.value("robot")]
+        platform = parse_robot(self.value("robot"))
+        robot = platform.robot
         settings = SimSettings(
             **{k: self.value(k) for k in ("dt", "tolerance", "t_max", "integrator", "corridor")}
         )
@@ -428,7 +429,9 @@ class TuneKeys(configfile.Keys):
             raise ValueError(
                 "--noise-seed applies only to a robot model with noise (--robot-model)"
             )
-        realism = realism_model(self.value("robot_model"), noise_seed=self.value("noise_seed"))
+        name = self.value("robot_model")
+        overrides = dict(platform.realistic) if name != "ideal" else {}
+        realism = realism_model(name, **overrides, noise_seed=self.value("noise_seed"))
         self._check_size(scenario, spec, settings, robot)
         rng = np.random.default_rng(self.value("path_seed"))
         label, train = self._training_set(scenario, spec, rng)
