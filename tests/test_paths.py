@@ -18,9 +18,11 @@ from wpsim.paths import (
     PathBatch,
     Polyline,
     RandomPolylineSpec,
+    check_reachable,
     complex_trajectory,
     paper_scenarios,
     random_polylines,
+    read_waypoints,
     read_waypoints_csv,
     turn,
 )
@@ -244,10 +246,33 @@ def test_random_polylines_negative_count() -> None:
 # --------------------------------------------------------------------------- CSV
 
 
-def _write(tmp_path: Path, text: str) -> str:
+def _write(tmp_path: Path, text: str, encoding: str = "utf-8") -> str:
     path = tmp_path / "wp.csv"
-    path.write_text(text)
+    path.write_text(text, encoding=encoding)
     return str(path)
+
+
+def test_read_csv_bom_extra_columns_and_units(tmp_path: Path) -> None:
+    # Excel's UTF-8 byte-order mark, a heading column and a name column: read past, and said
+    read = read_waypoints(_write(tmp_path, "x,theta,y,name\n0,0,0,a\n100,1.57,0,b\n", "utf-8-sig"))
+    np.testing.assert_array_equal(read.polyline.waypoints, [[0.0, 0.0], [100.0, 0.0]])
+    assert read.ignored == ("theta", "name")
+    assert any("'theta', 'name'" in n for n in read.notes())
+    # a header's unit, or the caller's, scales to mm; the two must agree
+    metres = read_waypoints(_write(tmp_path, "X_m, Y_m\n0,0\n0.25,0.5\n"))
+    np.testing.assert_array_equal(metres.polyline.waypoints, [[0.0, 0.0], [250.0, 500.0]])
+    assert (metres.unit, metres.unit_from) == ("m", "header")
+    given = read_waypoints(_write(tmp_path, "x,y\n0,0\n0.25,0.5\n"), units="m")
+    np.testing.assert_array_equal(given.polyline.waypoints, metres.polyline.waypoints)
+    with pytest.raises(ValueError, match=r"the header says m, but the units given are mm"):
+        read_waypoints(_write(tmp_path, "x_m,y_m\n0,0\n1,0\n"), units="mm")
+
+
+def test_a_path_within_the_tolerance_is_refused(tmp_path: Path) -> None:
+    tiny = read_waypoints_csv(_write(tmp_path, "x,y\n0,0\n0.5,0\n0.5,0.4\n"))  # metres as mm
+    with pytest.raises(ValueError, match=r"every waypoint lies within the tolerance d_T = 10 mm"):
+        check_reachable(tiny, 10.0)
+    check_reachable(tiny, 0.5)  # a tolerance below its farthest waypoint (0.64 mm): a real run
 
 
 def test_read_csv(tmp_path: Path) -> None:
@@ -262,11 +287,13 @@ def test_read_csv(tmp_path: Path) -> None:
     ("text", "match"),
     [
         ("", r"empty file; expected a header line 'x,y'"),
-        ("a,b\n0,0\n1,1\n", r"line 1: expected the header 'x,y', got 'a,b'"),
-        ("x,y,z\n0,0,0\n", r"line 1: expected the header 'x,y'"),
+        ("a,b\n0,0\n1,1\n", r"line 1: expected a header naming the columns x and y .*'a,b'"),
+        ("x,z\n0,0\n", r"line 1: expected a header naming the columns x and y"),
+        ("x,x,y\n0,0,0\n", r"line 1: two x columns"),
+        ("x_m,y_mm\n0,0\n", r"line 1: x and y in different units"),
         ("x,y\n0,0\n1,zz\n", r"line 3: x and y must be numbers, got '1,zz'"),
-        ("x,y\n0,0\n1,2,3\n", r"line 3: expected 2 fields x,y, got 3"),
-        ("x,y\n0\n", r"line 2: expected 2 fields x,y, got 1"),
+        ("x,y\n0,0\n1,2,3\n", r"line 3: expected 2 fields like the header \(x,y\), got 3"),
+        ("x,y\n0\n", r"line 2: expected 2 fields like the header \(x,y\), got 1"),
         ("x,y\n0,0\n", r"needs at least 2 waypoints, got 1"),
         ("x,y\n", r"needs at least 2 waypoints, got 0"),
         ("x,y\n0,0\n1,0\n1,0\n", r"waypoints 1 and 2 are equal"),

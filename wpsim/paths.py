@@ -9,6 +9,7 @@ segment k→k+1, in (−π, π]: 0 is straight on, ±π a U-turn, positive a lef
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -264,28 +265,125 @@ def random_polylines(
     return out
 
 
-def read_waypoints_csv(path: str) -> Polyline:
-    """Read a CSV file with the header ``x,y`` (mm), one waypoint per line."""
+#: Units a waypoint file may be in (its header ``x_m,y_m`` or ``--units``), in mm per unit.
+UNITS: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+_COLUMN = re.compile(r"^([xy])(?:\s*[_\[(]\s*(mm|cm|m)\s*[\])]?)?$")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class WaypointFile:
+    """A waypoint file as read (:func:`read_waypoints`).
+
+    Attributes:
+        polyline: its waypoints, mm.
+        unit: the unit of the file's numbers ("mm", "cm" or "m").
+        unit_from: where the unit came from: "header", "given" (``--units``) or "default".
+        ignored: the columns besides x and y that were read past (a heading, a name, ...).
+    """
+
+    polyline: Polyline
+    unit: str
+    unit_from: str
+    ignored: tuple[str, ...]
+
+    def notes(self) -> list[str]:
+        """What the reader did that the user may not expect, one sentence each."""
+        out = []
+        if self.ignored:
+            cols = ", ".join(repr(c) for c in self.ignored)
+            out.append(f"{self.polyline.name}: ignored the column(s) {cols} (x and y are read)")
+        if self.unit != "mm":
+            out.append(f"{self.polyline.name}: read in {self.unit}, converted to mm")
+        return out
+
+
+def read_waypoints(path: str, units: str | None = None) -> WaypointFile:
+    """Read a CSV file of waypoints, one per line, under a header that names the columns ``x``
+    and ``y`` (case and spaces ignored), each optionally with its unit (``x_m,y_m``, ``x_mm``,
+    ``x (cm)``); other columns (a heading ``theta``, a name) are read past and listed in
+    :attr:`WaypointFile.ignored`. A byte-order mark (as Excel writes) is skipped.
+
+    Args:
+        path: the file.
+        units: the unit of the numbers ("mm", "cm", "m") when the header does not say; None
+            for mm. A header's unit and a different ``units`` are an error.
+
+    Raises:
+        ValueError: one line naming the file, the line and the problem.
+    """
     import csv
 
-    with open(path, newline="") as fh:
+    if units is not None and units not in UNITS:
+        raise ValueError(f"units: expected one of {', '.join(UNITS)}, got {units!r}")
+    with open(path, newline="", encoding="utf-8-sig") as fh:
         reader = csv.reader(fh)
         try:
             header = next(reader)
         except StopIteration:
             raise ValueError(f"{path}: empty file; expected a header line 'x,y'") from None
-        if [h.strip().lower() for h in header] != ["x", "y"]:
-            raise ValueError(f"{path}: line 1: expected the header 'x,y', got {','.join(header)!r}")
-        rows = []
-        for lineno, row in enumerate(reader, start=2):
-            if not row or all(not c.strip() for c in row):
+        except UnicodeDecodeError:
+            raise ValueError(f"{path}: not a text file (UTF-8); expected CSV 'x,y'") from None
+        columns: dict[str, int] = {}
+        header_units: set[str] = set()
+        for i, name in enumerate(header):
+            m = _COLUMN.match(name.strip().lower())
+            if m is None:
                 continue
-            if len(row) != 2:
-                raise ValueError(f"{path}: line {lineno}: expected 2 fields x,y, got {len(row)}")
-            try:
-                rows.append((float(row[0]), float(row[1])))
-            except ValueError:
-                raise ValueError(
-                    f"{path}: line {lineno}: x and y must be numbers, got {','.join(row)!r}"
-                ) from None
-    return Polyline(np.array(rows, dtype=np.float64).reshape(-1, 2), name=path)
+            if m.group(1) in columns:
+                raise ValueError(f"{path}: line 1: two {m.group(1)} columns: {','.join(header)!r}")
+            columns[m.group(1)] = i
+            header_units.add(m.group(2) or "")
+        if set(columns) != {"x", "y"}:
+            raise ValueError(
+                f"{path}: line 1: expected a header naming the columns x and y (e.g. 'x,y' in mm, "
+                f"or 'x_m,y_m'), got {','.join(header)!r}"
+            )
+        if len(header_units) > 1:
+            raise ValueError(f"{path}: line 1: x and y in different units: {','.join(header)!r}")
+        (said,) = header_units
+        if said and units is not None and said != units:
+            raise ValueError(f"{path}: the header says {said}, but the units given are {units}")
+        unit = said or units or "mm"
+        unit_from = "header" if said else ("given" if units is not None else "default")
+        ignored = tuple(h.strip() for i, h in enumerate(header) if i not in columns.values())
+        ix, iy = columns["x"], columns["y"]
+        rows = []
+        try:
+            for lineno, row in enumerate(reader, start=2):
+                if not row or all(not c.strip() for c in row):
+                    continue
+                if len(row) != len(header):
+                    raise ValueError(
+                        f"{path}: line {lineno}: expected {len(header)} fields like the header "
+                        f"({','.join(header)}), got {len(row)}"
+                    )
+                try:
+                    rows.append((float(row[ix]), float(row[iy])))
+                except ValueError:
+                    raise ValueError(
+                        f"{path}: line {lineno}: x and y must be numbers, got {','.join(row)!r}"
+                    ) from None
+        except UnicodeDecodeError:
+            raise ValueError(f"{path}: not a text file (UTF-8); expected CSV 'x,y'") from None
+    xy = np.array(rows, dtype=np.float64).reshape(-1, 2) * UNITS[unit]
+    return WaypointFile(Polyline(xy, name=path), unit, unit_from, ignored)
+
+
+def read_waypoints_csv(path: str, units: str | None = None) -> Polyline:
+    """The waypoints (mm) of the CSV file ``path`` (:func:`read_waypoints`)."""
+    return read_waypoints(path, units).polyline
+
+
+def check_reachable(polyline: Polyline, tolerance: float) -> None:
+    """ValueError (one line) if a run on ``polyline`` cannot mean anything: every waypoint lies
+    within the waypoint tolerance d_T (mm, eq. 11) of the first, so the robot arrives at t = 0
+    (a path shorter than d_T is one such; so is a file in metres read as mm)."""
+    wp = polyline.waypoints
+    far = float(np.max(np.hypot(wp[:, 0] - wp[0, 0], wp[:, 1] - wp[0, 1])))
+    if far <= tolerance:
+        raise ValueError(
+            f"path {polyline.name!r}: every waypoint lies within the tolerance d_T = "
+            f"{tolerance:g} mm of the start (farthest {far:.4g} mm; length {polyline.length:.4g} "
+            "mm), so the robot arrives at once; lengths are in mm (a file in metres: header "
+            "x_m,y_m or --units m)"
+        )

@@ -378,3 +378,28 @@ def describe(robot: Robot) -> str:
         f"mm/s, ω_r {robot.omega_ref:g} rad/s, v in [{robot.v_min:g}, {robot.v_max:g}] mm/s, "
         f"|ω| <= {robot.omega_max:g} rad/s, wheels <= {robot.wheel_speed_max:.4g} rad/s"
     )
+
+
+def top_speed(robot: Robot) -> float:
+    """The fastest the robot can drive, mm/s: v_max, or less if the wheel limit binds
+    (d_w / 2 × the wheel limit, eq. 5 with both wheels at it)."""
+    return min(robot.v_max, robot.wheel_speed_max * robot.wheel_diameter / 2)
+
+
+def check_step(robot: Robot, dt: float, tolerance: float, period: float | None = None) -> None:
+    """ValueError (one line) if the robot can cross the waypoint tolerance circle (diameter
+    2 d_T, eq. 11) between two updates of the waypoint selector, and so pass a waypoint without
+    the selector seeing it: :func:`top_speed` × the update interval (``dt`` s, or the robot
+    model's control ``period`` s if longer) > 2 × ``tolerance`` mm."""
+    interval = dt if period is None else max(dt, period)
+    speed = top_speed(robot)
+    step = speed * interval
+    if step > 2 * tolerance:
+        what = f"dt {dt:g} s" if interval == dt else f"control period {interval:g} s"
+        raise ValueError(
+            f"{what} is too long for the tolerance d_T = {tolerance:g} mm: at up to {speed:g} "
+            f"mm/s the robot moves up to {step:.4g} mm between two updates of the waypoint "
+            f"selector, more than the {2 * tolerance:g} mm across the tolerance circle (2 d_T, "
+            f"eq. 11), so it can pass a waypoint unseen; use at most {2 * tolerance / speed:.3g} s "
+            "or a larger tolerance"
+        )

@@ -53,7 +53,7 @@ from wpsim.options import CORRIDOR, ROBOT, SPEC_KEYS, in_group
 from wpsim.paths import Polyline
 from wpsim.realism import PARAMETERS, PRESETS, Parameter, Realism, model, parse_value
 from wpsim.robot import PARAMETERS as ROBOT_PARAMETERS
-from wpsim.robot import Platform, describe
+from wpsim.robot import Platform, check_step, describe
 from wpsim.sim import SimResult, SimSettings, simulate
 from wpsim.sweep import random_spec
 from wpsim.textformat import text_table
@@ -89,11 +89,18 @@ FLAGS: tuple[Key, ...] = (
         exclusive="path",
     ),
     Key(
-        "CSV file with the header 'x,y', one waypoint per line, mm",
+        "CSV file of waypoints, one per line, under a header naming the columns x and y "
+        "(in mm; or with their unit, x_m,y_m; other columns, such as a heading, are ignored)",
         name="waypoints",
         metavar="FILE",
         group=_PATH,
         exclusive="path",
+    ),
+    Key(
+        "waypoints file: the unit of its numbers when its header does not say (default mm)",
+        choices=tuple(paths.UNITS),
+        name="units",
+        group=_PATH,
     ),
     Key(
         f"turn scenario: turn angle, degrees in [0, 180) (default {DEFAULT_TURN_DEG:g})",
@@ -216,13 +223,18 @@ def path_from_args(args: argparse.Namespace) -> Polyline:
         configfile.check_applies(args, _TURN_FLAGS, "--scenario turn", chosen)
     if chosen != "--scenario random":
         configfile.check_applies(args, _RANDOM_FLAGS, "--scenario random", chosen)
-    if args.waypoints is not None:
+    if args.waypoints is None:
+        configfile.check_applies(args, ("units",), "--waypoints", chosen)
+    else:
         file = args.waypoints
         if not os.path.exists(file):
             raise _common.UsageError(f"--waypoints: file {file!r} does not exist")
         if os.path.isdir(file):
             raise _common.UsageError(f"--waypoints: {file!r} is a directory, expected a CSV file")
-        return paths.read_waypoints_csv(file)
+        read = paths.read_waypoints(file, args.units)
+        for note in read.notes():
+            print(f"wpsim {args.command}: note: {note}", file=sys.stderr)
+        return read.polyline
     if scenario == "turn":
         turn_deg = DEFAULT_TURN_DEG if args.turn_deg is None else args.turn_deg
         leg = defaults.TURN_LEG if args.leg is None else args.leg
@@ -292,6 +304,11 @@ def run(args: argparse.Namespace) -> int:
     robot = platform.robot
     start = start_from_args(args)
     realism = realism_from_args(args, settings.dt)
+    try:
+        paths.check_reachable(path, settings.tolerance)
+        check_step(robot, settings.dt, settings.tolerance, realism.control_period)
+    except ValueError as exc:
+        raise _common.UsageError(str(exc)) from None
     if args.gains is None:
         _common.warn_default_gains(args, platform, (controller.name,))
     if not realism.is_ideal and _compiled_law(controller) is None:

@@ -34,7 +34,7 @@ from wpsim.logs.schemas import trace_mode
 from wpsim.options import CORRIDOR, RANDOM_SPECS, ROBOT, SETTINGS, SPEC_KEYS, T_MAX, in_group
 from wpsim.paths import RandomPolylineSpec
 from wpsim.realism import PRESETS as REALISM_PRESETS
-from wpsim.robot import PAPER, Robot, check_usable, parse_robot
+from wpsim.robot import PAPER, Robot, check_step, check_usable, parse_robot
 from wpsim.sim import INTEGRATORS
 from wpsim.sweep.keys import (
     Seeds,
@@ -155,7 +155,8 @@ class SweepConfig(SweepPlan):
     )
     waypoints: tuple[str, ...] = option(
         (),
-        "CSV files (header x,y; mm), one more scenario each",
+        "CSV files of waypoints (header x,y in mm, or x_m,y_m in metres; other columns are "
+        "ignored), one more scenario each",
         parse=configfile.names,
         metavar="FILE[,FILE...]",
         group=_RUNS,
@@ -333,9 +334,19 @@ class SweepConfig(SweepPlan):
             for tol in self.tolerances:
                 self.settings(d, tol)  # checks tolerance, t_max, integrator
         self._check_models()
+        for d in self.dts:
+            for tol in self.tolerances:
+                for m in self.models():
+                    try:
+                        check_step(self.robot, d, tol, m.control_period)
+                    except ValueError as exc:
+                        raise ValueError(f"dt: {exc}") from None
         for file in self.waypoints:
             if not os.path.isfile(file):
                 raise ValueError(f"waypoints: file {file!r} does not exist")
+            poly = paths.read_waypoints_csv(file)
+            for tol in self.tolerances:
+                paths.check_reachable(poly, tol)
 
     def _check_paths(self) -> None:
         if not self.scenarios and not self.waypoints:

@@ -33,7 +33,7 @@ from wpsim.paths import Polyline
 from wpsim.realism import IDEAL, Realism
 from wpsim.realism import PRESETS as REALISM_PRESETS
 from wpsim.realism import model as realism_model
-from wpsim.robot import PAPER, Robot, parse_robot
+from wpsim.robot import PAPER, Robot, check_step, parse_robot
 from wpsim.sim import SimSettings
 from wpsim.sweep import SweepConfig, engine_keys, random_spec
 from wpsim.tune.mopso import ALGORITHM_LABELS, ALGORITHMS, DEFAULT_ALGORITHM
@@ -328,10 +328,17 @@ class TuneKeys(configfile.Keys):
     )
     waypoints: str | None = key(
         None,
-        "train on a CSV file with the header 'x,y', mm",
+        "train on a CSV file of waypoints (header x,y in mm, or x_m,y_m in metres; other "
+        "columns are ignored)",
         metavar="FILE",
         group=_PATHS,
         exclusive="training set",
+    )
+    units: str | None = key(
+        None,
+        "waypoints file: the unit of its numbers when its header does not say (default mm)",
+        choices=tuple(_paths.UNITS),
+        group=_PATHS,
     )
     turn_deg: float | None = key(
         DEFAULT_TURN_DEG,
@@ -415,6 +422,8 @@ class TuneKeys(configfile.Keys):
             configfile.check_applies(self, _TURN_KEYS, "--scenario turn", _chosen(scenario))
         if scenario != "random" and self.test_paths is None:
             configfile.check_applies(self, _RANDOM_KEYS, "--scenario random or --test-paths")
+        if scenario != "waypoints":
+            configfile.check_applies(self, ("units",), "--waypoints", _chosen(scenario))
         if scenario != "random" and self.n_paths is not None:
             raise ValueError(
                 f"--n-paths only applies to --scenario random, not to {_chosen(scenario)}"
@@ -516,7 +525,7 @@ class TuneKeys(configfile.Keys):
                 raise ValueError(f"--waypoints: file {file!r} does not exist")
             if os.path.isdir(file):
                 raise ValueError(f"--waypoints: {file!r} is a directory, expected a CSV file")
-            poly = _paths.read_waypoints_csv(file)
+            poly = _paths.read_waypoints_csv(file, self.units)
             return poly.name, (poly,)
         if scenario == "sweep":
             sweep = SweepConfig.from_toml(str(self.sweep))
@@ -679,6 +688,9 @@ class TuneConfig:
                 raise ValueError(f"bounds: gain {name}: low must be below high, got {a:g}:{b:g}")
             lo[j], hi[j] = a, b
         settings = self.settings
+        for p in (*self.paths, *self.test_paths):
+            _paths.check_reachable(p, settings.tolerance)
+        check_step(self.robot, settings.dt, settings.tolerance, self.robot_model.control_period)
         if settings.t_max is None:
             settings = dataclasses.replace(settings, t_max=tune_t_max(self.paths, self.robot))
         self.cost().check(allowed=self.allow_large)
