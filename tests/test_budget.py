@@ -124,13 +124,13 @@ def _summaries(directory: Path, names: list[str]) -> dict[str, str]:
     out = {}
     for name in names:
         c = controllers.get(name)
-        file = directory / f"tune-{name}-seed0.json"
+        file = directory / f"tune-{name}-smpso-seed0.json"
         gains = dict(zip(c.gain_names, (float(g) for g in c.default_gains), strict=True))
         file.write_text(
             json.dumps({"controller": c.name, "gain_names": list(c.gain_names),
                         "selected": {"gains": gains}})
         )  # fmt: skip
-        out[f"data/runs/peers/tune-{name}-seed0.json"] = str(file)
+        out[f"data/runs/peers/tune-{name}-smpso-seed0.json"] = str(file)
     return out
 
 
@@ -150,7 +150,7 @@ def test_ordinary_configs_pass(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
             args = list(step.args[1:])
             if "--tuned" in args:  # the peer tunings' summaries, stood in for
                 i = args.index("--tuned") + 1
-                stand_in = _summaries(tmp_path, [f.split("tune-")[1][:-11] for f in
+                stand_in = _summaries(tmp_path, [f.split("tune-")[1][:-17] for f in
                                                  args[i].split(",")])  # fmt: skip
                 # by file name: the realistic tunings' summaries are in another directory
                 args[i] = ",".join(

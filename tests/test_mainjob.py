@@ -40,7 +40,14 @@ def _outputs(step: Step) -> set[str]:
 
         return {f"{out}/{FILE_NAME}"}
     if step.subcommand == "tune":
-        stem = f"{out}/tune-{step.option('--controller')}-seed{step.option('--seed') or 0}"
+        from wpsim.tune.mopso import DEFAULT_ALGORITHM
+        from wpsim.tune.run import default_stem
+
+        algorithm = step.option("--algorithm") or DEFAULT_ALGORITHM
+        name = default_stem(
+            str(step.option("--controller")), int(step.option("--seed") or 0), algorithm
+        )
+        stem = f"{out}/{name}"
         return {f"{stem}.mcap", f"{stem}.json"}
     return set()
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-__all__ = ["text_table"]
+__all__ = ["plural", "text_table"]
 
 
 def text_table(header: Sequence[str], rows: Sequence[Sequence[str]], *, align: str = "") -> str:
@@ -31,3 +31,9 @@ def text_table(header: Sequence[str], rows: Sequence[Sequence[str]], *, align: s
 
     rule = "  ".join("-" * w for w in width)
     return "\n".join([fmt(cells[0]), rule, *(fmt(r) for r in cells[1:])])
+
+
+def plural(n: int, word: str, many: str | None = None) -> str:
+    """``"1 iteration"``, ``"2 iterations"``: ``n`` and ``word``, or its plural (``many``,
+    default ``word + "s"``) unless ``n`` is 1."""
+    return f"{n} {word if n == 1 else (many or word + 's')}"

@@ -190,7 +190,7 @@ def test_the_main_job_has_the_steps_the_sections_name() -> None:
 def test_tuned_gains_name_their_optimiser(tmp_path: Path) -> None:
     from types import SimpleNamespace
 
-    summary = tmp_path / "tune-new-seed0.json"
+    summary = tmp_path / "tune-new-smpso-seed0.json"
     summary.write_text(json.dumps({"algorithm": "mopso", "n_particles": 100}))
     log = SimpleNamespace(
         path=str(tmp_path / "random.mcap"),

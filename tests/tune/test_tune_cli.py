@@ -44,7 +44,7 @@ def test_cli_prints_front_and_point_a(cli_run: tuple[str, Path]) -> None:
     assert "Pareto front (" in text
     assert "point A (least mean square" in text
     assert "default gains (1.51, 45.84" in text
-    summary = json.loads((out / "tune-new-seed0.json").read_text())
+    summary = json.loads((out / "tune-new-smpso-seed0.json").read_text())
     assert summary["n_evaluations"] == 200
     a = summary["selected"]
     front = np.array(
@@ -59,7 +59,7 @@ def test_cli_prints_front_and_point_a(cli_run: tuple[str, Path]) -> None:
 
 def test_log_is_readable_and_holds_every_evaluation(cli_run: tuple[str, Path]) -> None:
     _, out = cli_run
-    path = out / "tune-new-seed0.mcap"
+    path = out / "tune-new-smpso-seed0.mcap"
     with open(path, "rb") as fh:  # the mcap package's own reader, through the summary
         reader = make_reader(fh)
         summary = reader.get_summary()
@@ -109,7 +109,7 @@ def test_same_seed_same_front_bytes_and_log(tmp_path: Path) -> None:
     assert a.pareto.history_F.tobytes() == b.pareto.history_F.tobytes()
     a.write(tmp_path / "a")
     b.write(tmp_path / "b")
-    name = "tune-new-seed0.mcap"
+    name = "tune-new-smpso-seed0.mcap"
     assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
     c = tune(_small(seed=1))
     assert c.pareto.history_X.tobytes() != a.pareto.history_X.tobytes()
@@ -169,10 +169,10 @@ def test_cli_compare_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert [r["controller"] for r in record["runs"]] == ["new", "standard"]
     assert set(record["comparison"]["hypervolume"]) == {"new", "standard"}
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "tune-new-seed0.json",
-        "tune-new-seed0.mcap",
-        "tune-standard-seed0.json",
-        "tune-standard-seed0.mcap",
+        "tune-new-smpso-seed0.json",
+        "tune-new-smpso-seed0.mcap",
+        "tune-standard-smpso-seed0.json",
+        "tune-standard-smpso-seed0.mcap",
     ]
 
 

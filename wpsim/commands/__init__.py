@@ -14,7 +14,9 @@ import argparse
 import contextlib
 import importlib
 import io
+import re
 from collections.abc import Sequence
+from typing import Any
 
 from wpsim import __version__
 
@@ -32,7 +34,18 @@ COMMANDS: tuple[str, ...] = (
 )
 
 
+#: What argparse takes for a value, not a flag, when it starts with "-": a negative number,
+#: and lists and ranges that start with one (``--seeds -3:2``, ``--start -20,5,0``,
+#: ``--heading-offsets -1e-9,1e-9``), so that they need no ``=``. No flag of wpsim starts
+#: with a digit, so none is mistaken for a value.
+NEGATIVE_VALUE = re.compile(r"^-\.?\d[\d.eE+\-:,]*$")
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_VALUE
+
     def error(self, message: str) -> None:  # argparse's own errors: one line, status 2
         self.exit(2, f"{self.prog}: error: {message}\n")
 

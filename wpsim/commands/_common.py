@@ -15,14 +15,23 @@ the paper preset's: mm, mm/s, rad (start heading), rad/s, s; turn angles are in 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 from wpsim.options import DT, INTEGRATOR, T_MAX, TOLERANCE
 from wpsim.robot import Platform
 from wpsim.sim import SimSettings
 
-__all__ = ["SETTINGS", "UsageError", "settings_from_args", "warn", "warn_default_gains"]
+__all__ = [
+    "SETTINGS",
+    "UsageError",
+    "note",
+    "refuse_overwrite",
+    "settings_from_args",
+    "warn",
+    "warn_default_gains",
+]
 
 #: One run's settings: ``--dt`` (s), ``--tolerance`` (mm), ``--t-max`` (s, None for the
 #: simulator's bound), ``--integrator``.
@@ -52,6 +61,12 @@ def warn(args: argparse.Namespace, message: str) -> None:
     print(f"wpsim {args.command}: warning: {message}", file=sys.stderr)
 
 
+def note(args: argparse.Namespace, message: str) -> None:
+    """Print ``wpsim COMMAND: note: message`` on stderr (what the command did that a user may
+    not expect)."""
+    print(f"wpsim {args.command}: note: {message}", file=sys.stderr)
+
+
 def default_gains_warning(platform: Platform, controllers: Sequence[str]) -> str | None:
     """Why the default gains of ``controllers`` may not suit ``platform`` (None on the paper's
     robot, or with no controller at its default gains): every controller's defaults are
@@ -74,3 +89,19 @@ def warn_default_gains(
     message = default_gains_warning(platform, controllers)
     if message is not None:
         warn(args, message)
+
+
+def refuse_overwrite(outputs: Iterable[str | os.PathLike[str]], force: bool) -> None:
+    """UsageError naming the first of ``outputs`` (files or directories a command would write)
+    that exists, unless ``force``: no command overwrites a result without being asked."""
+    if force:
+        return
+    for out in outputs:
+        if os.path.isdir(out) and not os.listdir(out):
+            continue  # an empty directory made for the output holds nothing to lose
+        if os.path.lexists(out):
+            kind = "directory" if os.path.isdir(out) else "file"
+            raise UsageError(
+                f"{os.fspath(out)} exists (a {kind} of an earlier run); give --force to "
+                "overwrite it, or another --out"
+            )

@@ -233,7 +233,7 @@ def path_from_args(args: argparse.Namespace) -> Polyline:
             raise _common.UsageError(f"--waypoints: {file!r} is a directory, expected a CSV file")
         read = paths.read_waypoints(file, args.units)
         for note in read.notes():
-            print(f"wpsim {args.command}: note: {note}", file=sys.stderr)
+            _common.note(args, note)
         return read.polyline
     if scenario == "turn":
         turn_deg = DEFAULT_TURN_DEG if args.turn_deg is None else args.turn_deg

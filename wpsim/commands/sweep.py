@@ -54,7 +54,12 @@ _FLAGS_ONLY = {
         ),
     ),
     "zstd_level": (
-        switch("force", "overwrite <out>.partial left by an interrupted sweep", group="output"),
+        switch(
+            "force",
+            "overwrite an existing log <out> (default: refuse), and <out>.partial left by an "
+            "interrupted sweep",
+            group="output",
+        ),
         *in_group((PROGRESS,), "output"),
     ),
 }
@@ -121,11 +126,20 @@ def run(args: argparse.Namespace) -> int:
         c for c in config.controllers if any(g == "default" for g, _ in config.gain_sets(c))
     ]
     _common.warn_default_gains(args, parse_robot(config.robot), at_defaults)
+    out = config.output
+    _common.refuse_overwrite([out], bool(args.force))
+    if not out.endswith(".mcap") and config.engine.automatic:
+        _common.note(
+            args,
+            f"--out {out} does not end in .mcap, so the sweep writes a shard directory {out}/ "
+            "(one MCAP shard per task and a manifest.json; wpsim aggregate and wpsim report read "
+            f"it as one sweep); give --out {out}.mcap for one file",
+        )
     progress = Progress(0, enabled=args.progress, label=f"sweep {config.name}")
     try:
         result = run_sweep(
             config,
-            config.output,
+            out,
             metadata={"command_line": _command_line(args), "argv": shlex.join(sys.argv)},
             progress=progress,
             overwrite_partial=bool(args.force),

@@ -14,10 +14,10 @@ Examples::
     wpsim tune --controller new --scenario random --n-paths 32 --test-paths 64 --path-seed 1
     wpsim tune --controller standard --sweep data/sweeps/paper.toml
     wpsim tune --compare                    # both paper controllers, fronts compared (Fig. 5)
-    wpsim tune --controller new --seeds 0,1,2,3,4   # spread of point A over seeds
+    wpsim tune --controller new --seeds 0:5     # spread of point A over seeds 0 to 4
     wpsim tune my-tuning.toml --seed 3      # a tuning file, one key overridden by a flag
     wpsim tune --preset paper               # the paper's optimiser: MOPSO, 100 x 50
-    wpsim tune --compare --compare-algorithms --seeds 0-9   # MOPSO, OMOPSO, SMPSO, random
+    wpsim tune --compare --compare-algorithms --seeds 0:10  # MOPSO, OMOPSO, SMPSO, random
     wpsim tune --controller new --robot-model realistic --noise-replicates 4
 
 Minimises eq. 12 (mean cross-track error, mm) and eq. 13 (mean velocity error, mm/s) over the
@@ -35,22 +35,33 @@ import argparse
 import dataclasses
 import json
 import sys
+from pathlib import Path
 
 from wpsim import configfile
 from wpsim.commands import _common
 from wpsim.configfile import Key, positional, switch
+from wpsim.controllers import get
 from wpsim.options import PROGRESS, in_group
 from wpsim.progress import Progress
-from wpsim.textformat import text_table
+from wpsim.sweep.keys import SEEDS_SYNTAX, parse_seeds
+from wpsim.textformat import plural, text_table
 from wpsim.tune.compare import (
     DEFAULT_SEEDS,
     DEFAULT_VARIANTS,
+    FILE_NAME,
     compare_algorithms,
     parse_variants,
 )
 from wpsim.tune.config import DEFAULT_PARTICLES, TUNE_TIME_FACTOR, TuneConfig, TuneKeys
 from wpsim.tune.mopso import ALGORITHM_LABELS, DEFAULT_ALGORITHM
-from wpsim.tune.run import TuneResult, compare_fronts, remeasure_front, seed_spread, tune
+from wpsim.tune.run import (
+    TuneResult,
+    compare_fronts,
+    outputs,
+    remeasure_front,
+    seed_spread,
+    tune,
+)
 
 #: Controllers tuned by ``--compare``, in the order of the comparison.
 COMPARE: tuple[str, str] = ("new", "standard")
@@ -73,18 +84,12 @@ EPILOG = (
 
 
 def _seed_list(value: object) -> tuple[int, ...]:
-    """Comma-separated seeds >= 0, or a range ``A-B`` (inclusive)."""
-    text = str(value).strip()
-    try:
-        if "-" in text and "," not in text:
-            a, b = (int(x) for x in text.split("-"))
-            seeds = tuple(range(a, b + 1))
-        else:
-            seeds = tuple(int(x) for x in text.split(","))
-    except ValueError:
-        raise ValueError(f"expected seeds like 0,1,2 or 0-4, got {text!r}") from None
-    if not seeds or min(seeds) < 0:
-        raise ValueError(f"expected seeds >= 0, got {text!r}")
+    """Optimiser seeds >= 0 in the one seed syntax (:data:`wpsim.sweep.keys.SEEDS_SYNTAX`)."""
+    seeds = tuple(parse_seeds(value))
+    if not seeds:
+        raise ValueError(f"expected at least one seed, got {value!r}")
+    if min(seeds) < 0:
+        raise ValueError(f"seeds must be >= 0, got {value!r}")
     return seeds
 
 
@@ -113,7 +118,8 @@ _FLAGS_ONLY = {
     ),
     "seed": (
         Key(
-            "run once per seed (e.g. 0,1,2 or 0-4) and report the spread of point A",
+            f"run once per seed ({SEEDS_SYNTAX}; e.g. 0:5 for 0 to 4) and report the spread of "
+            "point A",
             _seed_list,
             name="seeds",
             dest="seeds",
@@ -126,7 +132,7 @@ _FLAGS_ONLY = {
         Key(
             "tune once per algorithm (ALGO[:PARTICLES], comma-separated; default "
             f"{_DEFAULT_VARIANTS}) and seed (--seeds, default "
-            f"{DEFAULT_SEEDS[0]}-{DEFAULT_SEEDS[-1]}) at equal evaluations, re-measure each "
+            f"{DEFAULT_SEEDS[0]}:{DEFAULT_SEEDS[-1] + 1}) at equal evaluations, re-measure each "
             "front and compare them by hypervolume; writes <out>/compare-algorithms.json",
             _variants,
             name="compare-algorithms",
@@ -139,6 +145,11 @@ _FLAGS_ONLY = {
     ),
     "out": (
         switch("no-log", "write no files", group="output"),
+        switch(
+            "force",
+            "overwrite the summary and log of an earlier tuning (default: refuse)",
+            group="output",
+        ),
         switch("json", "print JSON instead of text", group="output"),
         Key(
             "print at most N rows of each front, spread evenly, plus A (default: all)",
@@ -222,7 +233,21 @@ def _flag_message(message: str, flags: TuneKeys, file: str | None) -> str:
 def run(args: argparse.Namespace) -> int:
     configs = configs_from_args(args)  # every check before the first simulation
     if args.compare_algorithms is not None:
+        if not args.no_log:
+            _common.refuse_overwrite([Path(configs[0].out) / FILE_NAME], args.force)
         return _run_comparison(args, configs)
+    if not args.no_log:
+        _common.refuse_overwrite(
+            [f for c in configs for f in outputs(c, get(c.controller).name)], args.force
+        )
+    first = configs[0]
+    if first.evaluations < first.n_particles:
+        _common.warn(
+            args,
+            f"{plural(first.evaluations, 'evaluation')} are less than one swarm of "
+            f"{first.n_particles} particles: the optimiser never moves the swarm (a random "
+            "search); give --evaluations of several swarms, or fewer --particles",
+        )
     results: list[TuneResult] = [
         tune(
             c,

@@ -37,6 +37,7 @@ from wpsim.realism import PRESETS as REALISM_PRESETS
 from wpsim.robot import PAPER, Robot, check_step, check_usable, parse_robot
 from wpsim.sim import INTEGRATORS
 from wpsim.sweep.keys import (
+    SEEDS_SYNTAX,
     Seeds,
     TunedGains,
     canonical_seeds,
@@ -193,7 +194,7 @@ class SweepConfig(SweepPlan):
     )
     seeds: Seeds = option(
         (),
-        "seeds of the random scenario, one polyline each",
+        f"seeds of the random scenario, one polyline each: {SEEDS_SYNTAX} (0:100 is seeds 0 to 99)",
         parse=parse_seeds,
         write=seeds_written,
         metavar="START:STOP|S1,S2,...",

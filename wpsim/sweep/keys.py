@@ -9,6 +9,7 @@ import itertools
 import json
 import math
 import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -23,6 +24,7 @@ from wpsim.robot import PARAMETERS as ROBOT_PARAMETERS
 from wpsim.robot import REALISTIC_OVERRIDES, Platform, Robot, label
 
 __all__ = [
+    "SEEDS_SYNTAX",
     "WHERE",
     "Seeds",
     "TunedGains",
@@ -101,10 +103,20 @@ def canonical_seeds(seeds: Sequence[int]) -> Seeds:
     return out
 
 
+#: The one syntax of seeds on every command and in every file (``wpsim sweep --seeds``, the
+#: sweep file's ``seeds``, ``wpsim tune --seeds``): a range or a list.
+SEEDS_SYNTAX = "START:STOP with STOP excluded, or S1,S2,..."
+
+
 def parse_seeds(value: object) -> Seeds:
     """Seeds from ``START:STOP`` (STOP excluded), comma-separated integers, a TOML array of
-    integers or one integer. A range stays a range (``"0:1000000000000"`` costs nothing)."""
-    usage = f"expected START:STOP (STOP excluded) or comma-separated integers, got {value!r}"
+    integers or one integer (:data:`SEEDS_SYNTAX`). A range stays a range
+    (``"0:1000000000000"`` costs nothing)."""
+    usage = f"expected seeds as {SEEDS_SYNTAX}, got {value!r}"
+    dash = re.fullmatch(r"\s*(\d+)\s*-\s*(\d+)\s*", value) if isinstance(value, str) else None
+    if dash is not None:
+        lo, hi = int(dash.group(1)), int(dash.group(2))
+        raise ValueError(f"{usage}: write {lo}:{hi + 1} for the seeds {lo} to {hi}")
     if isinstance(value, list | tuple):
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
             raise ValueError(usage)

@@ -32,6 +32,9 @@ Choices made here (each measured; see docs/tuning.md):
   needs D > 1.85 L). On the 3π/4 turn, 1 000 uniformly random gain vectors of either law all
   arrive within 46 s and every front point within 27 s. The number of evaluations that did not
   arrive is reported; ``t_max`` can be given.
+* The held-out test paths are longer than the training path, so A and the default gains are
+  measured on each with its own limit, 3 L / v_r + 20 s as in ``wpsim run`` and ``wpsim sweep``
+  (a given ``t_max`` applies to both sets).
 """
 
 from __future__ import annotations
@@ -46,12 +49,13 @@ from typing import Any
 
 import numpy as np
 
+from wpsim import defaults
 from wpsim._types import F64, I64
 from wpsim.controllers import Controller, get
 from wpsim.kernel import fmath
 from wpsim.progress import Progress
 from wpsim.sim import SimSettings
-from wpsim.textformat import text_table
+from wpsim.textformat import plural, text_table
 from wpsim.tune.config import (
     DEFAULT_PARTICLES,
     DEFAULT_VALIDATION_REPLICATES,
@@ -81,6 +85,7 @@ __all__ = [
     "TuneResult",
     "compare_fronts",
     "default_stem",
+    "outputs",
     "remeasure_front",
     "seed_spread",
     "tune",
@@ -305,8 +310,8 @@ class TuneResult:
             f"per evaluation{_model_text(self.config)}); "
             f"{ALGORITHM_LABELS.get(self.pareto.algorithm, self.pareto.algorithm)}"
             f", seed {self.config.seed}, "
-            f"{self.pareto.n_evaluations} evaluations = {n_iter} iterations of "
-            f"{self.config.n_particles}",
+            f"{plural(self.pareto.n_evaluations, 'evaluation')} = "
+            f"{plural(n_iter, 'iteration')} of {self.config.n_particles}",
             f"dt {s.dt:g} s, tolerance {s.tolerance:g} mm, t_max {s.t_max:g} s, "
             f"integrator {s.integrator}; bounds "
             + ", ".join(
@@ -327,8 +332,14 @@ class TuneResult:
             + f" -> eq.12 {self.a_objectives[0]:.4f} mm, eq.13 {self.a_objectives[1]:.4f} mm/s",
             _assess_text("A re-measured", self.validation),
         ]
+        per_path = ""
+        if self.config.settings.t_max is None:
+            per_path = (
+                f" (t_max per test path: {defaults.TIME_FACTOR:g} x its length / v_r + "
+                f"{defaults.TIME_SLACK:g} s)"
+            )
         if self.test is not None:
-            lines.append(_assess_text("A on the test set", self.test))
+            lines.append(_assess_text("A on the test set", self.test) + per_path)
         lines.append(
             _assess_text("default gains", self.reference)
             + f"; dominated by {self.reference_dominated_by} of the front's points"
@@ -348,15 +359,15 @@ class TuneResult:
     ) -> dict[str, Path]:
         """Write ``<stem>.json`` (the summary) and, with ``log``, ``<stem>.mcap`` (every
         evaluation, the front, A; :mod:`wpsim.tune.log`) into ``directory`` (default the
-        config's ``out``). The default stem is ``tune-<controller>-seed<seed>``. Returns the
-        paths written by kind."""
+        config's ``out``). The default stem is ``tune-<controller>-<algorithm>-seed<seed>``
+        (:func:`default_stem`). Returns the paths written by kind."""
         import json
 
         from wpsim.tune.log import PARTIAL_SUFFIX, write_tune_log
 
         d = Path(self.config.out if directory is None else directory)
         d.mkdir(parents=True, exist_ok=True)
-        stem = stem or default_stem(self.controller, self.config.seed)
+        stem = stem or default_stem(self.controller, self.config.seed, self.config.algorithm)
         out: dict[str, Path] = {}
         if log:
             out["log"] = write_tune_log(
@@ -412,9 +423,20 @@ def _model_text(config: TuneConfig) -> str:
     )
 
 
-def default_stem(controller: str, seed: int) -> str:
-    """File stem of a run's outputs: ``tune-<controller>-seed<seed>`` (name made file-safe)."""
-    return f"tune-{re.sub(r'[^A-Za-z0-9_.-]+', '_', controller)}-seed{seed}"
+def default_stem(controller: str, seed: int, algorithm: str) -> str:
+    """File stem of a run's outputs: ``tune-<controller>-<algorithm>-seed<seed>`` (the
+    controller's name made file-safe), so that tunings by different optimisers (``--preset
+    paper`` is MOPSO, the default SMPSO) never write the same file."""
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", controller)
+    return f"tune-{safe}-{algorithm}-seed{seed}"
+
+
+def outputs(config: TuneConfig, controller: str) -> tuple[Path, Path]:
+    """The summary and the log that :meth:`TuneResult.write` writes for ``config`` (by default
+    stem and directory), ``controller`` being the controller's name."""
+    stem = default_stem(controller, config.seed, config.algorithm)
+    d = Path(config.out)
+    return d / f"{stem}.json", d / f"{stem}.mcap"
 
 
 def _gains_text(names: Sequence[str], gains: F64) -> str:
@@ -560,7 +582,11 @@ def _remeasure(
     reference = _assessment(e_train, 1, pair[1], "train")
     test = reference_test = None
     if config.test_paths:
-        e_test = check.with_paths(config.test_paths).evaluate(pair)
+        # the test paths are longer than the training path: their time limit is each one's own,
+        # as in `wpsim run` and `wpsim sweep` (3 L / v_r + 20 s), unless t_max was given
+        test_settings = dataclasses.replace(settings, t_max=config.settings.t_max)
+        on_test = dataclasses.replace(check.with_paths(config.test_paths), settings=test_settings)
+        e_test = on_test.evaluate(pair)
         test = _assessment(e_test, 0, pair[0], "test")
         reference_test = _assessment(e_test, 1, pair[1], "test")
     return validation, reference, test, reference_test

@@ -59,8 +59,8 @@ _FALLBACK: dict[str, str] = {
     "random": "wpsim sweep data/sweeps/random-sharp-realism.toml --out "
     "data/runs/random-sharp-realism.mcap",
     "random_rtuned": "wpsim sweep data/sweeps/random-sharp-realism.toml --controllers "
-    "standard,new --tuned data/runs/realism/tune-standard-seed0.json,"
-    "data/runs/realism/tune-new-seed0.json --out data/runs/random-sharp-realism-rtuned.mcap",
+    "standard,new --tuned data/runs/realism/tune-standard-smpso-seed0.json,"
+    "data/runs/realism/tune-new-smpso-seed0.json --out data/runs/random-sharp-realism-rtuned.mcap",
     "tune": "wpsim tune --controller {controller} --robot-model realistic --noise-replicates 2 "
     "--scenario random --n-paths 8 --path-seed 1000 --out data/runs/realism",
 }
