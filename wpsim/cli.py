@@ -6,8 +6,11 @@ message on stderr with exit status 2, never a traceback. Nothing in wpsim import
 
 from __future__ import annotations
 
+import argparse
+import contextlib
+import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 from wpsim.commands import build_parser
 from wpsim.commands._common import UsageError
@@ -20,7 +23,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
-        return int(args.func(args) or 0)
+        with _messages(args):
+            return int(args.func(args) or 0)
     except (UsageError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         print(f"wpsim {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -30,6 +34,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"wpsim {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+@contextlib.contextmanager
+def _messages(args: argparse.Namespace) -> Iterator[None]:
+    """Show wpsim's progress messages (logger ``wpsim`` at INFO: "compiling <law> (first use,
+    about N s)") on stderr when it is a terminal or ``--progress`` forces them, like the
+    progress bars; ``--no-progress`` silences them."""
+    forced = getattr(args, "progress", None)
+    show = sys.stderr.isatty() if forced is None else bool(forced)
+    logger = logging.getLogger("wpsim")
+    if not show:
+        yield
+        return
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"wpsim {args.command}: %(message)s"))
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
 
 
 if __name__ == "__main__":

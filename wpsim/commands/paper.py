@@ -20,7 +20,7 @@ import polars as pl
 from wpsim import configfile, defaults
 from wpsim.commands import _common
 from wpsim.configfile import Key, switch
-from wpsim.options import ROBOT
+from wpsim.options import PROGRESS, ROBOT
 from wpsim.paper import (
     CONTROLLERS,
     METRICS,
@@ -75,6 +75,7 @@ FLAGS: tuple[Key, ...] = (
     switch("json", "print one JSON object", exclusive="to"),
     switch("markdown", "print Markdown", exclusive="to"),
     switch("check", "exit with status 1 if the paper's conclusion does not hold on the means"),
+    PROGRESS,
 )
 
 

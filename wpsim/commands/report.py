@@ -14,12 +14,12 @@ notice naming what is missing and the command that makes it.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 
 from wpsim import configfile
 from wpsim.commands import _common
-from wpsim.configfile import Key, positional, switch
+from wpsim.configfile import Key, positional
+from wpsim.options import PROGRESS
 from wpsim.progress import Progress
 
 #: The report's sections, as ``wpsim report --help`` names them: the modules of
@@ -67,7 +67,7 @@ FLAGS: tuple[Key, ...] = (
         name="performance",
         metavar="DIR",
     ),
-    switch("quiet", "no progress messages (they go to a terminal only)"),
+    PROGRESS,
 )
 
 
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     name = args.name
     if not name or name in (".", "..") or any(c in name for c in "/\\\0"):
         raise _common.UsageError(f"--name must be a plain folder name, got {name!r}")
-    progress = Progress(label="report", enabled=sys.stderr.isatty() and not args.quiet)
+    progress = Progress(label="report", enabled=args.progress)
     began = time.perf_counter()
     try:
         built = build(

@@ -41,6 +41,7 @@ import sys
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+import polars as pl
 
 from wpsim import configfile, defaults, paths
 from wpsim._types import F64
@@ -49,7 +50,7 @@ from wpsim.configfile import Key, switch
 from wpsim.controllers import BUILTIN, Controller, get
 from wpsim.errors import Pose
 from wpsim.metrics import METRIC_COLUMNS
-from wpsim.options import CORRIDOR, ROBOT, SPEC_KEYS, in_group
+from wpsim.options import CORRIDOR, PROGRESS, ROBOT, SPEC_KEYS, in_group
 from wpsim.paths import Polyline
 from wpsim.realism import PARAMETERS, PRESETS, Parameter, Realism, model, parse_value
 from wpsim.robot import PARAMETERS as ROBOT_PARAMETERS
@@ -70,6 +71,18 @@ SCENARIOS: tuple[str, ...] = ("turn", "complex", "random")
 DEFAULT_TURN_DEG = 135.0
 #: The noise seed's flag (not a parameter of the model's physics, so not in PARAMETERS).
 NOISE_SEED = Parameter("noise_seed", "", "seed of the run's noise (with the run's id), >= 0")
+
+
+def _plot_file(value: object) -> str:
+    """``--plot``'s file: a name ending in .png or .svg, in a directory that exists."""
+    text = configfile.text(value)
+    if os.path.splitext(text)[1].lower() not in (".png", ".svg"):
+        raise ValueError(f"expected a file name ending in .png or .svg, got {text!r}")
+    folder = os.path.dirname(text)
+    if folder and not os.path.isdir(folder):
+        raise ValueError(f"the directory {folder!r} of {text!r} does not exist")
+    return text
+
 
 _PATH = "path (one of --scenario, --waypoints)"
 _MODEL = (
@@ -177,6 +190,19 @@ FLAGS: tuple[Key, ...] = (
         f"(default {CORRIDOR.default:g})",
     ),
     switch("json", "print one JSON object instead of a table"),
+    Key(
+        "draw the run into FILE (.png or .svg): the path, the waypoints and the robot's "
+        "trajectory (true and, under a robot model with an estimator, estimated), and the "
+        "cross-track error and omega over time",
+        _plot_file,
+        name="plot",
+        metavar="FILE.png|FILE.svg",
+    ),
+    dataclasses.replace(
+        PROGRESS,
+        help="say on stderr when a controller's law is compiled for the first time (default: "
+        "only on a terminal)",
+    ),
 )
 
 
@@ -325,8 +351,16 @@ def run(args: argparse.Namespace) -> int:
         settings=settings,
         start=start,
         robot_model=realism,
+        trace=args.plot is not None,
     )
     metrics = result.run.row(0)
+    if args.plot is not None:
+        model_text = "" if realism.is_ideal else f", model {realism.label}"
+        title = (
+            f"{controller.name} on {path.name} (robot {platform.name}{model_text}, "
+            f"d_T {settings.tolerance:g} mm)"
+        )
+        _plot(args.plot, result, path, controller.name, settings.tolerance, title)
     t_max, t_max_rule = _t_max(settings.t_max, path.length, robot.v_ref)
     gain_map = dict(zip(result.gain_names, (float(g) for g in gains), strict=True))
 
@@ -365,6 +399,28 @@ def run(args: argparse.Namespace) -> int:
     )
     sys.stdout.write("\n".join([*lines, "", table, "", outcome]) + "\n")
     return 0
+
+
+def _plot(
+    file: str, result: SimResult, path: Polyline, name: str, tolerance: float, title: str
+) -> None:
+    """Draw the one run of ``result`` (its trace) into ``file`` (:func:`~wpsim.report.figures.
+    one_run`)."""
+    from wpsim.report import figures
+
+    assert result.trace is not None
+    trace = result.trace.to_polars().filter(pl.col("robot") == 0).sort("step")
+    fig, axes = figures.new_mosaic([["path", "cross_track"], ["path", "omega"]])
+    with figures.literal_text():
+        figures.one_run(
+            axes,
+            path.waypoints,
+            trace,
+            label=name,
+            tolerance=tolerance,
+            title=title,
+        )
+    figures.save_as(fig, file)
 
 
 def _json_record(

@@ -128,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
     _common.warn_default_gains(args, parse_robot(config.robot), at_defaults)
     out = config.output
     _common.refuse_overwrite([out], bool(args.force))
+    config.check_cost()  # a refusal before any note (run_sweep checks it again, for scripts)
     if not out.endswith(".mcap") and config.engine.automatic:
         _common.note(
             args,

@@ -38,11 +38,14 @@ Measured: ``bench/bench_compile.py`` (docs/performance.md).
 from __future__ import annotations
 
 import contextlib
+import difflib
 import fcntl
 import hashlib
 import importlib.util
 import inspect
+import logging
 import os
+import re
 import sys
 import tempfile
 import threading
@@ -71,6 +74,13 @@ _LOCK = threading.Lock()
 _LOADED: dict[str, Kernel] = {}
 #: The robot models a kernel is specialised for (the lane module's ``REAL``).
 MODELS = ("ideal", "real")
+#: Where a cold compile of a user's law is announced (``wpsim.cli`` shows it on a terminal).
+log = logging.getLogger(__name__)
+#: Wall time of a cold compile of a user's law, s, for the announcement: examples/my_law.py
+#: under new names took 6.7 s and 7.2 s (``kernel.compile_seconds`` of ``wpsim run --json``,
+#: lane modules already cached, as after the first wpsim command on a machine; a shared 2-core
+#: machine at load 7), and issue 26 saw 14.9 s on a terminal: about 10 s.
+COLD_COMPILE_SECONDS = 10
 
 
 @dataclass(frozen=True, slots=True)
@@ -334,12 +344,15 @@ def fused(laws: tuple[Law, ...], real: bool, warm: Callable, label: str = "laws"
     text = _replace_block(text, "LAWS", _laws_block(laws, where))
     stem = "".join(ch if ch.isalnum() else "_" for ch in label)[:40]
     name = f"wpsim_kernel_{stem}_{model}_{key}"
+    if label != "builtin":  # a user's law: numba's error becomes one line (ValueError)
+        warm = _reporting(warm, laws)
     if any(at is None for at in where):  # not importable by name: compiled in memory, uncached
         module = types.ModuleType(name)
         for i, law in enumerate(laws):
             module.__dict__[f"__wpsim_law_{i}__"] = law.fn
         code = text.replace("cache=True", "cache=False")
         exec(compile(code, f"<wpsim kernel {label}>", "exec"), module.__dict__)
+        log.info(f"compiling {label} (first use in this process, about {COLD_COMPILE_SECONDS} s)")
         warm(module)
         path, cached = None, False
     else:
@@ -347,8 +360,54 @@ def fused(laws: tuple[Law, ...], real: bool, warm: Callable, label: str = "laws"
         with _machine_lock(path):
             _write_once(path, text)
             module = _load(name, path)
+            if label != "builtin" and not any(path.parent.glob(f"__pycache__/{name}.*.nbi")):
+                log.info(f"compiling {label} (first use, about {COLD_COMPILE_SECONDS} s)")
             cached = _compiled(module, ("run",), warm)
     kernel = Kernel(module, path, key, time.perf_counter() - t0, cached)
     with _LOCK:
         _LOADED[key] = kernel
     return kernel
+
+
+def _reporting(warm: Callable, laws: tuple[Law, ...]) -> Callable:
+    """``warm`` with numba's errors on ``laws`` turned into a ValueError of one line."""
+
+    def checked(module: types.ModuleType) -> None:
+        try:
+            warm(module)
+        except numba.core.errors.NumbaError as exc:
+            raise ValueError(law_error(laws, exc)) from None
+
+    return checked
+
+
+def law_error(laws: tuple[Law, ...], exc: BaseException) -> str:
+    """One line for a law numba cannot compile: the law, its file and line, numba's reason,
+    and for an unknown attribute of ``err`` or ``ref`` their fields (:mod:`.records`)."""
+    from wpsim.kernel.records import Err, Ref
+
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    reason = next(
+        (ln for ln in lines if not ln.startswith(("Failed in", "During:", "File ", "<source"))),
+        lines[0] if lines else type(exc).__name__,
+    )
+    files = {Path(inspect.getsourcefile(law.fn) or "").name for law in laws}
+    where = ""
+    for ln in lines:
+        m = re.match(r'File "([^"]+)", line (\d+)', ln)
+        if m and Path(m.group(1)).name in files:
+            where = f" ({Path(m.group(1)).name}, line {m.group(2)})"
+            break
+    names = ", ".join(law.fn.__name__ for law in laws)
+    message = f"the law {names}{where} does not compile with numba: {reason}"
+    m = re.search(r"Unknown attribute '(\w+)' of type (Err|Ref)\b", reason)
+    if m:
+        record = Err if m.group(2) == "Err" else Ref
+        close = difflib.get_close_matches(m.group(1), record._fields, n=1)
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        message = (
+            f"the law {names}{where} reads {m.group(2).lower()}.{m.group(1)}, which does not "
+            f"exist{hint}; err has {', '.join(Err._fields)}; ref has {', '.join(Ref._fields)} "
+            "(wpsim/kernel/records.py)"
+        )
+    return message

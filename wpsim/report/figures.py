@@ -1,9 +1,10 @@
 """The report's figures, each a function that draws on a matplotlib ``Axes`` it is given.
 
-Nothing here simulates, reads a file or creates a figure except :func:`new_figure` and
-:func:`save`: data come in as polars frames of the log readers' columns (or numpy arrays), and
-every function returns the ``Axes`` it drew on. Units are the paper preset's: x, y and the
-cross-track error T in mm, v in mm/s, ω in rad/s, t in s, turn angles in degrees.
+Nothing here simulates, reads a file or creates a figure except :func:`new_figure`,
+:func:`new_mosaic`, :func:`save` and :func:`save_as`: data come in as polars frames of the log
+readers' columns (or numpy arrays), and every function returns the ``Axes`` it drew on. Units
+are the paper preset's: x, y and the cross-track error T in mm, v in mm/s, ω in rad/s, t in s,
+turn angles in degrees.
 
 Trace frames (one robot's run, sorted by step) need the columns of
 :data:`wpsim.sim.TRACE_FIELDS` that a figure uses: ``x``, ``y`` (paths), ``t`` and
@@ -12,7 +13,8 @@ Trace frames (one robot's run, sorted by step) need the columns of
 
 Figures of the paper: :func:`trajectories` (Fig. 2, 6 and 7 (a)), :func:`pareto_fronts`
 (Fig. 5), :func:`time_series` (Fig. 7 (b)–(d)). Beyond the paper: :func:`error_vs_turn_angle`,
-:func:`max_cross_track_distribution`, :func:`corner_zoom`, :func:`gain_comparison`.
+:func:`max_cross_track_distribution`, :func:`corner_zoom`, :func:`gain_comparison`, and
+:func:`one_run` (``wpsim run --plot``).
 """
 
 from __future__ import annotations
@@ -41,8 +43,11 @@ __all__ = [
     "gain_sets_vs_turn_angle",
     "max_cross_track_distribution",
     "new_figure",
+    "new_mosaic",
+    "one_run",
     "pareto_fronts",
     "save",
+    "save_as",
     "time_series",
     "trajectories",
 ]
@@ -102,6 +107,28 @@ def new_figure(ncols: int = 1, nrows: int = 1, *, width: float = 6.4, height: fl
         fig = Figure(figsize=(width, height), layout="constrained")
         axes = fig.subplots(nrows, ncols, squeeze=False)
     return fig, axes
+
+
+def new_mosaic(layout: list[list[str]], *, width: float = 9.0, height: float = 5.0):
+    """A figure with Axes laid out by name as :meth:`matplotlib.figure.Figure.subplot_mosaic`
+    does (``[["path", "ct"], ["path", "omega"]]``); returns ``(fig, axes by name)``."""
+    with mpl.rc_context(_RC):
+        fig = Figure(figsize=(width, height), layout="constrained")
+        axes = fig.subplot_mosaic(layout)
+    return fig, axes
+
+
+def save_as(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` to ``path``, as PNG or SVG by its suffix (``.png``, ``.svg``), with no
+    creation date (the same figure gives the same bytes)."""
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in ("png", "svg"):
+        raise ValueError(f"{path}: expected a .png or .svg file")
+    metadata = {"Software": None} if fmt == "png" else {"Date": None, "Creator": None}
+    with mpl.rc_context(_RC):
+        fig.savefig(path, format=fmt, metadata=metadata)
+    return path
 
 
 def save(fig: Figure, directory: str | Path, stem: str) -> tuple[Path, Path]:
@@ -271,6 +298,41 @@ def time_series(
     if reference is not None:
         ax.axhline(reference, color="0.3", lw=0.7, ls=":", zorder=0)
     return _annotate(ax, "t (s)", ylabel, title, legend and bool(traces))
+
+
+def one_run(
+    axes: Mapping[str, Axes],
+    waypoints: npt.ArrayLike,
+    trace: pl.DataFrame,
+    *,
+    label: str,
+    tolerance: float | None = None,
+    title: str | None = None,
+) -> Mapping[str, Axes]:
+    """One run (``wpsim run --plot``): on ``axes["path"]`` the waypoints, their tolerance
+    circles and the robot's true path (and, when the trace has ``est_x``, ``est_y``, the pose
+    the controller estimated, as under the realistic robot model); on ``axes["cross_track"]``
+    the cross-track error T (eq. 9, mm) and on ``axes["omega"]`` the applied ω (rad/s), both
+    against t (s).
+
+    Args:
+        trace: the run's trace frame (``t``, ``x``, ``y``, ``cross_track``, ``omega``; sorted by
+            step).
+        label: the controller's name (the true path's legend and colour).
+    """
+    paths = {label: trace}
+    if "est_x" in trace.columns:
+        estimated = trace.select(pl.col("est_x").alias("x"), pl.col("est_y").alias("y"))
+        paths["estimated pose"] = estimated
+    trajectories(axes["path"], waypoints, paths, title=title, tolerance=tolerance)
+    series = {label: trace}
+    time_series(axes["cross_track"], series, "cross_track", ylabel="T (mm), eq. 9", reference=0.0)
+    time_series(axes["omega"], series, "omega", ylabel="ω applied (rad/s)", reference=0.0)
+    for name in ("cross_track", "omega"):
+        legend = axes[name].get_legend()
+        if legend is not None:
+            legend.remove()
+    return axes
 
 
 def pareto_fronts(
