@@ -1,8 +1,10 @@
 """An independent structural check of an MCAP file: the checks of ``mcap doctor`` (the Go CLI of
 the MCAP project), done with the official ``mcap`` Python package's readers, not wpsim's.
 
-``python -m wpsim.logs.doctor FILE...`` prints one line per finding and a summary line per
-file; exit status 1 if any file has an error or a warning. :func:`examine` returns the findings.
+``python -m wpsim.logs.doctor FILE...`` prints one line per finding (each with its reason) and a
+summary line per file; exit status 1 if any file has an error or a warning, 2 for a missing
+file, a directory or no file (one line on stderr); ``--help`` says so. :func:`examine` returns
+the findings. Every kind of log wpsim writes passes it: sweep logs, their shards, tuning logs.
 
 What is checked (each as ``mcap doctor`` does, a finding being an error unless marked warning):
 
@@ -26,6 +28,7 @@ What is checked (each as ``mcap doctor`` does, a finding being an error unless m
 from __future__ import annotations
 
 import os
+import struct
 import sys
 from dataclasses import dataclass, field
 from typing import Any
@@ -76,12 +79,19 @@ _DAMAGE = (Exception,)
 
 
 def _why(exc: BaseException) -> str:
-    """The message of ``exc``; named by its type unless it is one of mcap's own reading errors."""
+    """The message of ``exc``; named by its type unless it is one of mcap's own reading errors,
+    and never empty (a bare EOFError is the end of the file inside a record: a truncated file)."""
     from mcap.exceptions import McapError
 
-    if isinstance(exc, (McapError, ValueError, EOFError)):
-        return str(exc)
-    return f"{type(exc).__name__}: {exc}"
+    text = str(exc).strip()
+    ends = isinstance(exc, EOFError | struct.error) or type(exc).__name__ == "EndOfFile"
+    if ends and (not text or "unpack requires" in text):
+        return "the file ends inside a record (truncated)"
+    if not text:
+        return f"{type(exc).__name__} (no message)"
+    if isinstance(exc, McapError | ValueError | EOFError):
+        return text
+    return f"{type(exc).__name__}: {text}"
 
 
 def _record_size(rec: object) -> int:
@@ -348,12 +358,50 @@ class _Doctor:
             self.d.errors.append(f"the summary does not read: {_why(exc)}")
 
 
+USAGE = "usage: python -m wpsim.logs.doctor [-h] FILE.mcap [FILE.mcap ...]"
+HELP = f"""{USAGE}
+
+A structural check of MCAP files, independent of wpsim's reader: the checks of `mcap doctor`
+(the MCAP project's Go CLI) done with the official mcap Python package. For each file, one line
+per finding (an error or a warning, each with its reason) and a summary line.
+
+Exit status: 0 if every file passed, 1 if a file has an error or a warning, 2 for a missing
+file, a directory (a sharded sweep: give its shards, DIR/shard-*.mcap) or no file.
+"""
+
+
+def _bad_argument(path: str) -> str | None:
+    """Why ``path`` cannot be examined, or None."""
+    if not os.path.exists(path):
+        return f"{path}: no such file"
+    if os.path.isdir(path):
+        return (
+            f"{path} is a directory; give its MCAP files (a sharded sweep: "
+            f"python -m wpsim.logs.doctor {os.path.join(path, 'shard-*.mcap')})"
+        )
+    if not os.access(path, os.R_OK):
+        return f"{path}: not readable (permission denied)"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m wpsim.logs.doctor FILE...``."""
+    """``python -m wpsim.logs.doctor FILE...``: exit status 0 (every file passed), 1 (a finding)
+    or 2 (a bad argument: one line on stderr, nothing examined)."""
     files = sys.argv[1:] if argv is None else argv
+    if any(f in ("-h", "--help") for f in files):
+        print(HELP, end="")
+        return 0
     if not files:
-        print("usage: python -m wpsim.logs.doctor FILE.mcap...", file=sys.stderr)
+        print(f"{USAGE}\ndoctor: error: give one or more MCAP files", file=sys.stderr)
         return 2
+    for f in files:
+        if f.startswith("-"):
+            print(f"doctor: error: unknown option {f!r} (only -h/--help)", file=sys.stderr)
+            return 2
+        why = _bad_argument(f)
+        if why is not None:
+            print(f"doctor: error: {why}", file=sys.stderr)
+            return 2
     status = 0
     for f in files:
         diag = examine(f)

@@ -165,7 +165,8 @@ def write_tune_log(
     target.parent.mkdir(parents=True, exist_ok=True)
     part = target.with_name(target.name + PARTIAL_SUFFIX)
     with open(part, "wb") as fh:
-        writer = Writer(fh, compression=CompressionType.ZSTD)
+        # the data section's CRC too (DataEnd), as every wpsim log has it: doctor checks it
+        writer = Writer(fh, compression=CompressionType.ZSTD, enable_data_crcs=True)
         writer.start(profile="", library="wpsim.tune.log")
         channels = {}
         for topic, schema in SCHEMAS.items():
