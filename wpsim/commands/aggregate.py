@@ -39,7 +39,7 @@ from wpsim.textformat import text_table
 HELP = "tables of cross-track and velocity error per controller and turn angle"
 DESCRIPTION = (
     "Read sweep logs (MCAP) and write, as Parquet and Markdown, the mean cross-track error "
-    "(eq. 12) and velocity error (eq. 13) with 95 %% intervals over runs, max and p95 of |T|, "
+    "(eq. 12) and velocity error (eq. 13) with 95 % intervals over runs, max and p95 of |T|, "
     "arrival rate and time to goal, per controller and turn-angle bin and per controller and "
     "scenario; print them."
 )
@@ -178,12 +178,37 @@ def _text(df: pl.DataFrame, columns: tuple[tuple[str, str, str], ...]) -> str:
     return text_table(header, [list(r) for r in zip(*cells, strict=True)], align="lllr")
 
 
+def _tuning_output(path: str) -> bool:
+    """Whether ``path`` is what ``wpsim tune`` writes (its log or its JSON summary)."""
+    if path.endswith(".json"):
+        import json
+
+        try:
+            with open(path, encoding="utf-8") as fh:
+                record = json.load(fh)
+        except (OSError, ValueError):
+            return False
+        return isinstance(record, dict) and {"selected", "front"} <= set(record)
+    from wpsim.logs.mcapio import open_mcap
+
+    try:
+        mcap = open_mcap(path, recover=True)
+    except (OSError, ValueError):
+        return False
+    return any(c.topic.startswith("/tune/") for c in mcap.channels.values())
+
+
 def run(args: argparse.Namespace) -> int:
     for f in args.files:
         if shards.is_sharded(f):
             continue  # a sharded sweep: its reader names what is wrong with it
         if not os.path.exists(f):
             raise _common.UsageError(f"log file {f!r} does not exist")
+        if os.path.isfile(f) and _tuning_output(f):
+            raise _common.UsageError(
+                f"{f} is a tuning log (wpsim tune); aggregate reads sweep logs: show a tuning "
+                f"with wpsim report {f}"
+            )
     if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise _common.UsageError(f"--out {args.out!r} exists and is not a directory")
     src = analysis.load(args.files, recover=args.recover)

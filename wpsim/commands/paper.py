@@ -29,7 +29,7 @@ from wpsim.paper import (
     reproduce_table3,
 )
 from wpsim.robot import label
-from wpsim.textformat import text_table
+from wpsim.textformat import plural, text_table
 
 #: Time steps run by default, s.
 DEFAULT_DTS: tuple[float, ...] = (0.01, 0.005)
@@ -137,7 +137,7 @@ def _settings_lines(rep: Reproduction) -> list[str]:
         offsets = ", ".join(f"{o:+.0e}" for o in rep.offsets[1:])
         starts = (
             f"on waypoint 0 facing waypoint 1, and that heading offset by {offsets} rad "
-            f"({n_off} perturbations)"
+            f"({plural(n_off, 'perturbation')})"
         )
     else:
         starts = "on waypoint 0 facing waypoint 1 (no perturbations)"

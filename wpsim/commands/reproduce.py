@@ -8,8 +8,8 @@ Examples::
     wpsim reproduce --only "paper sweep,tune new" --jobs 1
 
 Steps run on Dask (:mod:`wpsim.distributed`): each one task, started when the steps in its
-``after`` are done, so steps that do not need each other run side by side (``--jobs`` /
-``--workers``, default: the cores of this machine); ``--scheduler ADDRESS`` runs them on the
+``after`` are done, so steps that do not need each other run side by side (``--jobs``,
+default: the cores of this machine); ``--scheduler ADDRESS`` runs them on the
 workers of an existing Dask cluster (which need wpsim and this directory at the same path).
 Each step's output goes to ``data/runs/logs/<step>.log``, and the last lines of a failed one
 are shown. At the end, the wall time of every step. Exit status 0 when every step
@@ -47,7 +47,7 @@ FLAGS: tuple[Key, ...] = (
         "steps run at once, on a local Dask cluster (default: the cores of this machine, "
         f"{distributed.cores()})",
         lambda v: configfile.whole(v, 1),
-        flags=("--jobs", "--workers"),
+        flags=("--jobs",),
         dest="jobs",
         metavar="N",
         exclusive="where",

@@ -391,6 +391,12 @@ def run(args: argparse.Namespace) -> int:
             f"start pose x {start.x[0]:g} mm, y {start.y[0]:g} mm, heading {start.heading[0]:g} rad"
         )
     rows = [[name, _format_value(metrics[name]), METRIC_COLUMNS[name][1]] for name in metrics]
+    for row in rows:  # waypoint 0 is where the robot starts: "2 of 2", not "2" of 3 waypoints
+        if row[0] == "waypoints_reached":
+            row[1:] = [
+                f"{metrics['waypoints_reached']} of {path.n_waypoints - 1}",
+                "waypoints after the start (waypoint 0 is where the robot starts)",
+            ]
     table = text_table(["metric", "value", "unit"], rows, align="lrl")
     outcome = (
         f"arrived after {metrics['time_to_goal']:.6g} s"
