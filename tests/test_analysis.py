@@ -167,9 +167,9 @@ def test_turn_table_by_hand(hand_log: str) -> None:
     assert new["turn_hi"] == 100.0
     assert (new["n_runs"], new["n_segments"], new["n_samples"]) == (2, 2, 6)  # first leg out
     assert new["mean_cross_track"] == pytest.approx(3.25)  # (3.5 + 3) / 2
-    half = 12.706204736 * (math.sqrt(0.125) / math.sqrt(2))  # t_{.975,1} · s / √n
-    assert new["mean_cross_track_ci_low"] == pytest.approx(3.25 - half, rel=1e-8)
-    assert new["mean_cross_track_ci_high"] == pytest.approx(3.25 + half, rel=1e-8)
+    # two runs: too few for an interval (t_{.975,1} = 12.7 would reach below 0 mm)
+    assert new["mean_cross_track_ci_low"] is None
+    assert new["mean_cross_track_ci_high"] is None
     assert new["mean_velocity_error"] == pytest.approx(12.5)  # (10 + 15) / 2
     assert new["max_abs_cross_track"] == 5.0
     # [2,2,3,4,4,5] at 0.95·5 = 4.75, from the |T| histograms: within half a bin (2^-9)
@@ -191,6 +191,40 @@ def test_turn_table_by_hand(hand_log: str) -> None:
     s135 = rows[("standard", 130.0)]
     assert (s135["n_samples"], s135["mean_cross_track"]) == (4, pytest.approx(2.0))
     assert s135["time_to_goal"] == pytest.approx(0.06)
+
+
+def test_intervals_respect_the_bounds() -> None:
+    """Student-t over runs; a never-negative quantity whose t-interval would reach below 0 gets
+    the log-scale interval x̄ ÷× exp(t s / (√n x̄)); fewer than 5 runs get none."""
+    from scipy.stats import t
+
+    df = pl.DataFrame(
+        {
+            "g": ["far from 0", "near 0", "signed", "four runs"],
+            "n_runs": [10, 10, 10, 4],
+            "n_arrived": [10, 10, 10, 4],
+            "x": [5.0, 0.5, 0.5, 5.0],
+            "x_sd": [1.0, 2.0, 2.0, 1.0],
+            "x_min": [3.0, 0.0, -4.0, 3.0],
+        },
+        schema_overrides={"n_runs": pl.UInt32, "n_arrived": pl.UInt32},
+    )
+    out = analysis._finish(df, ["g", "x", "x_ci_low", "x_ci_high"], ["g"])
+    rows = {r["g"]: r for r in out.iter_rows(named=True)}
+    half = t.ppf(0.975, 9) * 1.0 / math.sqrt(10)
+    assert rows["far from 0"]["x_ci_low"] == pytest.approx(5.0 - half, rel=1e-12)
+    assert rows["far from 0"]["x_ci_high"] == pytest.approx(5.0 + half, rel=1e-12)
+    factor = math.exp(t.ppf(0.975, 9) * 2.0 / math.sqrt(10) / 0.5)
+    near = rows["near 0"]
+    assert near["x_ci_low"] == pytest.approx(0.5 / factor, rel=1e-12)
+    assert near["x_ci_high"] == pytest.approx(0.5 * factor, rel=1e-12)
+    assert 0 < near["x_ci_low"] < 0.5 < near["x_ci_high"]
+    signed = rows["signed"]  # a quantity that can be negative keeps the t-interval
+    assert signed["x_ci_low"] == pytest.approx(0.5 - 2 * half, rel=1e-12)
+    assert signed["x_ci_low"] < 0
+    assert rows["four runs"]["x_ci_low"] is None
+    assert rows["four runs"]["x_ci_high"] is None
+    assert analysis.MIN_RUNS_FOR_INTERVAL == 5
 
 
 def test_segments_are_averaged_per_run_first(tmp_path: Path) -> None:
@@ -272,7 +306,7 @@ def test_scenario_table_by_hand(hand_log: str) -> None:
     new = table.filter(pl.col("controller") == "new").row(0, named=True)
     assert (new["scenario"], new["n_runs"]) == ("hand", 2)
     assert new["mean_cross_track"] == 3.0
-    assert new["mean_cross_track_ci_low"] == 3.0
+    assert new["mean_cross_track_ci_low"] is None  # two runs: too few for an interval
     assert new["mean_velocity_error"] == pytest.approx(1.5)
     assert new["max_cross_track"] == 5.0
     assert new["arrival_rate"] == 0.5

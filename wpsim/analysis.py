@@ -14,7 +14,9 @@ Definitions (all numbers come from the logs of :mod:`wpsim.logs`):
 - **Per run-segment**: mean |T| (the eq. 12 average over the segment's samples: Σ|T_i| / count)
   and mean |v_i − v_r| (eq. 13 likewise). Per run and bin: the mean over the run's segments in
   that bin (equal weight per segment). Per group (controller, bin): the mean over runs, with a
-  95 % Student-t interval over runs (mean ± t_{0.975, n−1}·s/√n; none for n = 1).
+  95 % Student-t interval over runs (mean ± t_{0.975, n−1}·s/√n); for a quantity that is never
+  negative whose t-interval would reach below 0, the interval on a log scale (x̄ ÷× exp(t s /
+  (√n x̄)), the delta method); none for fewer than 5 runs (:data:`MIN_RUNS_FOR_INTERVAL`).
 - **max and p95 of |T|**: over all samples of the group's segments (pooled; p95 by linear
   interpolation). No interval.
 - **Angular effort per run-segment**: Σ|ω_i − ω_{i−1}| over the segment's samples (rad/s; the
@@ -96,14 +98,31 @@ def _t_table(sizes: Sequence[int]) -> pl.DataFrame:
     )
 
 
+#: The fewest runs a group's interval is given for. With fewer, the t-quantile (12.7 at n = 2,
+#: 3.18 at n = 4) makes an interval wider than the data's range, reaching below 0 for
+#: quantities that cannot, and a bootstrap of n <= 4 values has at most 35 distinct means: the
+#: tables give no interval and the report says why.
+MIN_RUNS_FOR_INTERVAL = 5
+
+
 def _with_t_interval(lf: pl.LazyFrame, name: str, n: str) -> pl.LazyFrame:
-    """Add ``<name>_ci_low`` / ``_ci_high`` from columns name, ``<name>_sd`` and ``n`` and the
-    joined ``_t`` column."""
-    half = pl.col("_t_" + n) * pl.col(f"{name}_sd") / pl.col(n).cast(pl.Float64).sqrt()
-    return lf.with_columns(
-        (pl.col(name) - half).alias(f"{name}_ci_low"),
-        (pl.col(name) + half).alias(f"{name}_ci_high"),
-    ).drop(f"{name}_sd")
+    """Add ``<name>_ci_low`` / ``_ci_high`` from columns name, ``<name>_sd``, ``<name>_min``
+    and ``n`` and the joined ``_t`` column: the 95 % Student-t interval over runs; for a
+    quantity that is never negative (``_min`` >= 0) whose t-interval would reach below 0, the
+    interval of the mean on a log scale instead (delta method, sd(log x̄) ≈ s / (√n x̄): x̄
+    divided and multiplied by exp(t s / (√n x̄)), which stays above 0 and tends to the
+    t-interval as the relative error shrinks); none (null) below
+    :data:`MIN_RUNS_FOR_INTERVAL` runs."""
+    mean, sd = pl.col(name), pl.col(f"{name}_sd")
+    half = pl.col("_t_" + n) * sd / pl.col(n).cast(pl.Float64).sqrt()
+    log_scale = (pl.col(f"{name}_min") >= 0) & (mean - half < 0) & (mean > 0)
+    factor = (half / mean).exp()
+    few = pl.col(n) < MIN_RUNS_FOR_INTERVAL
+    low = pl.when(few).then(None).when(log_scale).then(mean / factor).otherwise(mean - half)
+    high = pl.when(few).then(None).when(log_scale).then(mean * factor).otherwise(mean + half)
+    return lf.with_columns(low.alias(f"{name}_ci_low"), high.alias(f"{name}_ci_high")).drop(
+        f"{name}_sd", f"{name}_min"
+    )
 
 
 def _wilson(k: pl.Expr, n: pl.Expr, which: str) -> pl.Expr:
@@ -126,9 +145,13 @@ def _by_run(lf: pl.LazyFrame, *more: str) -> pl.LazyFrame:
 
 
 def _mean_sd(column: str, name: str) -> list[pl.Expr]:
-    """``name`` = mean of ``column`` and ``name_sd`` = its standard deviation, the pair that
-    :func:`_finish` turns into a t-interval."""
-    return [pl.col(column).mean().alias(name), pl.col(column).std().alias(f"{name}_sd")]
+    """``name`` = mean of ``column``, ``name_sd`` its standard deviation and ``name_min`` its
+    least value, which :func:`_finish` turns into an interval (:func:`_with_t_interval`)."""
+    return [
+        pl.col(column).mean().alias(name),
+        pl.col(column).std().alias(f"{name}_sd"),
+        pl.col(column).min().alias(f"{name}_min"),
+    ]
 
 
 def _with_ci(*names: str) -> tuple[str, ...]:
