@@ -34,7 +34,7 @@ from wpsim import analysis, configfile
 from wpsim.commands import _common
 from wpsim.configfile import Key, positional, switch
 from wpsim.logs import shards
-from wpsim.textformat import text_table
+from wpsim.textformat import column_format, text_table
 
 HELP = "tables of cross-track and velocity error per controller and turn angle"
 DESCRIPTION = (
@@ -90,15 +90,24 @@ def _stem(path: str) -> str:
     return name or "aggregate"
 
 
+def _digits(fmt: str) -> int:
+    """The significant digits of a column's format (".3g": 3)."""
+    return int(fmt.strip(".g"))
+
+
 def _ci(df: pl.DataFrame, name: str, fmt: str) -> list[str]:
+    """Each value with its interval, in one number format for the column (an interval is left
+    out below 5 runs, :data:`wpsim.analysis.MIN_RUNS_FOR_INTERVAL`)."""
+    lows, highs = df[f"{name}_ci_low"], df[f"{name}_ci_high"]
+    f = column_format(df[name], _digits(fmt))
     out = []
-    for v, lo, hi in zip(df[name], df[f"{name}_ci_low"], df[f"{name}_ci_high"], strict=True):
+    for v, lo, hi in zip(df[name], lows, highs, strict=True):
         if v is None:
             out.append("-")
         elif lo is None:
-            out.append(format(v, fmt))
+            out.append(f(v))
         else:
-            out.append(f"{v:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]")
+            out.append(f"{f(v)} [{f(lo)}, {f(hi)}]")
     return out
 
 
@@ -112,7 +121,8 @@ def _arrival(df: pl.DataFrame) -> list[str]:
 
 
 def _fmt(values: pl.Series, fmt: str = ".3g") -> list[str]:
-    return ["-" if v is None or v != v else format(v, fmt) for v in values]
+    f = column_format(values, _digits(fmt))
+    return [f(v) for v in values]
 
 
 #: The columns of the printed tables after controller, gains, turn or scenario and runs:
@@ -173,7 +183,7 @@ def _text(df: pl.DataFrame, columns: tuple[tuple[str, str, str], ...]) -> str:
         elif kind == "opt":
             cells.append(_fmt(df[column], fmt))
         else:
-            cells.append([format(v, fmt) for v in df[column]])
+            cells.append(_fmt(df[column], fmt))
     header = ["controller", "gains", what, "runs", *(h for h, _, _ in columns)]
     return text_table(header, [list(r) for r in zip(*cells, strict=True)], align="lllr")
 
