@@ -532,7 +532,7 @@ def test_peer_section_compares_default_and_tuned_gains(tmp_path: Path) -> None:
     config = SweepConfig(
         name="peers",
         scenarios=("random",),
-        seeds=(0, 1, 2),
+        seeds=tuple(range(5)),  # 5 runs per gain set: the fewest with an interval
         spec=TINY_SPEC,
         spec_name="tiny",
         controllers=("new", "stanley"),
@@ -553,7 +553,7 @@ def test_peer_section_compares_default_and_tuned_gains(tmp_path: Path) -> None:
     want = analysis.scenario_table(read_runs(log))
     for row in shown[1:]:
         w = want.filter((pl.col("controller") == row[0]) & (pl.col("gain_set") == row[1]))
-        assert row[3] == "3"
+        assert row[3] == "5"
         assert row[4].startswith(f"{w['mean_cross_track'][0]:.2f} [")
         assert row[7] == f"{w['max_cross_track'][0]:.2f}"
         assert row[10].startswith(f"{w['angular_effort'][0]:.2f} [")

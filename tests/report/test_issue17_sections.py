@@ -178,13 +178,14 @@ def test_the_main_job_has_the_steps_the_sections_name() -> None:
     assert sweep.args[:2] == ("sweep", "data/sweeps/table3-sensitivity.toml")
     compare = job.step(_steps.COMPARE_OPTIMISERS)
     assert "--compare-algorithms" in compare.args
-    assert _steps.step_command(_steps.SENSITIVITY) == sweep.command
+    from wpsim.report.jobs import main_job
+
+    assert main_job().step(_steps.SENSITIVITY) == sweep.command.replace(" --force", "")
     report = job.report
     assert report is not None
     assert sweep.option("--out") in report.inputs
     assert compare.option("--out") + "/compare-algorithms.json" in report.inputs
     assert {_steps.SENSITIVITY, _steps.COMPARE_OPTIMISERS} <= set(report.after)
-    assert "of a wpsim checkout" in _steps.step_command("nope")
 
 
 def test_tuned_gains_name_their_optimiser(tmp_path: Path) -> None:

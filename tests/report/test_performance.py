@@ -186,10 +186,15 @@ def _check_notice(built: BuiltReport, problem: str) -> None:
     assert all(p.read_bytes() != PNG for p in files), "a page file was copied"
 
 
-def test_default_folder_is_reports_performance_of_the_working_directory(
+def test_default_folder_is_reports_performance_of_wpsims_checkout(
     fixture_logs: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)
+    built = build([fixture_logs["tune-new"]], name="o", out_dir=tmp_path / "o")
+    assert "performance" not in {s.key for s in built.report.sections}  # not wpsim's checkout
+    from wpsim.report import jobs
+
+    monkeypatch.setattr(jobs, "in_checkout", lambda: True)  # now it is
     built = build([fixture_logs["tune-new"]], name="a", out_dir=tmp_path / "a")
     assert "no reports/performance/performance.json" in _section(built).missing[0]
     _page(tmp_path / "reports" / "performance")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import ast
 import io
 import json
+import shlex
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -116,19 +117,57 @@ def test_main_job_commands_come_from_data_main_toml() -> None:
 
     job = jobs.main_job()  # data/main.toml of the checkout (pytest runs from its top)
     steps = mainjob.MainJob.from_toml(mainjob.DEFAULT_FILE)
-    assert job.tune_for("new") == steps.step("tune new").command
+
+    def shown(name: str) -> str:  # as the report prints it: no --force
+        return steps.step(name).command.replace(" --force", "")
+
+    assert job.tune_for("new") == shown("tune new")
     assert job.tune_for("new") == "wpsim tune --controller new --out data/runs"
-    assert job.robust_tune == steps.step("robust tuning").command
+    assert job.robust_tune == shown("robust tuning")
+    assert job.sweep_paper == shown("paper sweep")  # the sweep file is here: as written
     assert str(job.peer_tune_paths) == steps.step("tune new (peers)").option("--n-paths")
     assert f"--n-paths {job.peer_tune_paths} " in job.peer_tune_for("stanley")
     assert "{controller}" not in job.peer_tune_for("stanley")
-    assert job.peer_tune_for("rpp") == steps.step("tune rpp (peers)").command
-
-
-def test_main_job_without_its_file_says_where_it_is(tmp_path) -> None:
-    job = jobs.main_job(tmp_path / "main.toml")
-    assert "main.toml of a wpsim checkout" in job.sweep_paper
+    assert job.peer_tune_for("rpp") == shown("tune rpp (peers)")
     assert job.reproduce == "nox -s reproduce"
+
+
+def test_built_in_main_job_is_data_main_toml_as_flags() -> None:
+    """Outside a checkout the report prints :data:`jobs.BUILT_IN`: the main job's steps with
+    every sweep file turned into the flags it holds, which must stay what data/main.toml says
+    and give the same sweep."""
+    from wpsim import mainjob
+    from wpsim.commands import parse_error
+    from wpsim.commands.sweep import load_config
+
+    steps = mainjob.MainJob.from_toml(mainjob.DEFAULT_FILE)
+    for name, command in jobs.BUILT_IN.items():
+        step = steps.step(name)
+        assert command == jobs.runnable(step, ".", flags=True), name
+        argv = shlex.split(command)[1:]
+        assert parse_error(argv) is None, name
+        if step.subcommand == "sweep":  # the same sweep, without the file (tuned: by name)
+            args = [a for a in step.args[2:] if a != "--force"]
+            file_keys = load_config(step.args[1], _untuned(args)).to_options(record=True)
+            flag_keys = load_config(None, _untuned(argv[1:])).to_options(record=True)
+            assert flag_keys == file_keys, name
+    job = jobs.main_job(None)
+    assert job.reproduce is None  # no main job to run outside a checkout
+    assert job.peer_tune_paths == int(steps.step("tune new (peers)").option("--n-paths"))
+    assert "wpsim checkout" not in " ".join(job.commands.values())
+
+
+def _untuned(argv: list[str]) -> list[str]:
+    """``argv`` without ``--tuned FILES`` (summaries that only the main job's tunings make)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--tuned":
+            skip = True
+        else:
+            out.append(a)
+    return out
 
 
 def test_report_help_names_every_section_in_order() -> None:

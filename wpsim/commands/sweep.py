@@ -17,7 +17,6 @@ renamed when complete) and the cost estimate (``--allow-large``): docs/logs.md; 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import shlex
 import sys
@@ -88,33 +87,12 @@ def load_config(file: str | None, argv: list[str] | None = None) -> SweepConfig:
     return config_from_args(parser.parse_args([*([file] if file else []), *(argv or [])]))
 
 
-def _format(value: object) -> str:
-    return f"{value:g}" if isinstance(value, float) else str(value)
-
-
 def _command_line(args: argparse.Namespace) -> str:
     """An equivalent ``wpsim sweep`` command for what was given on the command line."""
     words = ["wpsim", "sweep"]
     if args.config is not None:
         words.append(args.config)
-    given = SweepKeys.from_args(args)
-    for f in dataclasses.fields(SweepKeys):
-        key, value = f.name.replace("_", "-"), getattr(given, f.name)
-        if value is None:
-            continue
-        if isinstance(value, bool):
-            words.append(f"--{key}" if value else f"--no-{key}")
-        elif key == "realism":
-            words += [f"--{key}", ",".join(f"{k.replace('_', '-')}={v}" for k, v in value)]
-        elif key == "gains":
-            for name, g in value:
-                words += ["--gains", f"{name}=" + ",".join(f"{v:g}" for v in g)]
-        elif isinstance(value, range) and len(value) > 2:
-            words += [f"--{key}", f"{value.start}:{value.stop}"]
-        elif isinstance(value, range | tuple):
-            words += [f"--{key}", ",".join(_format(v) for v in value)]
-        else:
-            words += [f"--{key}", _format(value)]
+    words += SweepKeys.from_args(args).to_argv()
     if args.force:
         words.append("--force")
     return shlex.join(words)

@@ -39,7 +39,7 @@ from pathlib import Path
 
 from wpsim.progress import Progress
 from wpsim.report import figures as figs
-from wpsim.report import render
+from wpsim.report import jobs, render
 from wpsim.report.context import Context
 from wpsim.report.inputs import Inputs, load_inputs
 from wpsim.report.jobs import MainJob, main_job
@@ -47,7 +47,7 @@ from wpsim.report.model import Report
 from wpsim.report.reproducibility import reproducibility
 from wpsim.report.sections import FIGURE_STEMS, SECTIONS
 from wpsim.report.sections.performance import DEFAULT_DIR as PERFORMANCE_DIR
-from wpsim.report.summary import summary
+from wpsim.report.summary import glance, summary
 
 __all__ = ["FIGURE_STEMS", "PERFORMANCE_DIR", "BuiltReport", "build", "make_report"]
 
@@ -78,13 +78,17 @@ def make_report(
 
     ``command`` is the command that rebuilds the report; ``job`` the main job's facts
     (default :func:`wpsim.report.jobs.main_job`); ``performance_dir`` the folder of the
-    benchmark page's manifest (None: :data:`PERFORMANCE_DIR`)."""
+    benchmark page's manifest (None: :data:`PERFORMANCE_DIR` when the working directory is
+    the checkout wpsim runs from, else no performance section: the page measures that
+    checkout, not the reader's logs)."""
+    if performance_dir is None and jobs.in_checkout():
+        performance_dir = PERFORMANCE_DIR
     ctx = Context(
         inputs=inputs,
         fig_dir=fig_dir,
         progress=Progress.quiet() if progress is None else progress,
         job=main_job() if job is None else job,
-        performance_dir=Path(PERFORMANCE_DIR if performance_dir is None else performance_dir),
+        performance_dir=None if performance_dir is None else Path(performance_dir),
         figure_stems=FIGURE_STEMS,
     )
     # The per-turn aggregation decompresses the random sweep's whole trace (polars and zstd
@@ -93,7 +97,8 @@ def make_report(
         if inputs.random_runs().height:
             ctx.turn_table = pool.submit(ctx.compute_turns)
         with figs.literal_text():  # names from the logs are drawn as written
-            sections = tuple(section.build(ctx) for section in SECTIONS)
+            built = (section.build(ctx) for section in SECTIONS)
+            sections = tuple(s for s in built if s is not None)  # None: not for these inputs
     report = Report(
         name=name,
         title=f"wpsim report: {name}",
@@ -101,6 +106,7 @@ def make_report(
         sections=sections,
         reproducibility=reproducibility(inputs, command),
         missing=tuple(dict.fromkeys(m for s in sections for m in s.missing)),  # once each
+        glance=glance(sections),
     )
     return report, ctx.written
 
@@ -117,8 +123,8 @@ def build(
     ``reports/<name>``) and their figures from the log files ``paths``.
 
     ``progress`` (None: silent) gets a note per phase; ``performance_dir`` is the folder of
-    the benchmark page (``performance.json``; None: ``reports/performance`` relative to the
-    working directory).
+    the benchmark page (``performance.json``; None: ``reports/performance`` when the working
+    directory is wpsim's checkout, else no performance section).
 
     Raises:
         ValueError: a bad name, or an input that is not a wpsim sweep or tuning log;
@@ -134,11 +140,15 @@ def build(
     for stem in FIGURE_STEMS:  # an earlier build's figures, which this one may not redraw
         for ext in (".png", ".svg"):
             (fig_dir / f"{stem}{ext}").unlink(missing_ok=True)
-    command = (
-        "wpsim report --name "
-        + shlex.quote(name)
-        + " "
-        + " ".join(shlex.quote(os.fspath(p)) for p in paths)
+    command = shlex.join(
+        [
+            "wpsim",
+            "report",
+            "--name",
+            name,
+            *(["--performance", os.fspath(performance_dir)] if performance_dir else []),
+            *(os.fspath(p) for p in paths),
+        ]
     )
     report, written = make_report(
         inputs,

@@ -43,7 +43,8 @@ class Context:
         fig_dir: where figures are written (``<out>/figures``).
         progress: where notes go (:class:`wpsim.progress.Progress`).
         job: the main job's facts (:mod:`wpsim.report.jobs`).
-        performance_dir: the folder of the performance manifest (``performance.json``).
+        performance_dir: the folder of the performance manifest (``performance.json``); None
+            for no performance section.
         figure_stems: the stems a section may save (the registry's).
         written: stems written so far, in order.
         turn_table: a Future of :meth:`turns`'s answer, if one was started ahead.
@@ -53,7 +54,7 @@ class Context:
     fig_dir: Path
     progress: Progress
     job: MainJob
-    performance_dir: Path
+    performance_dir: Path | None
     figure_stems: Collection[str]
     written: list[str] = field(default_factory=list)
     turn_table: Future[TurnTable] | None = None

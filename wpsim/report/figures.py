@@ -41,6 +41,7 @@ __all__ = [
     "error_vs_turn_angle",
     "gain_comparison",
     "gain_sets_vs_turn_angle",
+    "log_scale",
     "max_cross_track_distribution",
     "new_figure",
     "new_mosaic",
@@ -91,6 +92,39 @@ def literal_text() -> contextlib.AbstractContextManager[None]:
     it). The report draws all its figures inside it (text objects take the setting when they
     are created, so :func:`new_figure`'s own context is not enough for labels and legends)."""
     return mpl.rc_context({"text.parse_math": False})
+
+
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _log_tick(value: float, axis: object) -> str:
+    """A log axis's tick label as plain text ("10³", "200"), never mathtext: the report draws
+    every text with ``text.parse_math`` off (so that a name read from a log stays literal),
+    which would print matplotlib's own "$\\mathdefault{10^{3}}$" labels as written. Decades are
+    labelled; the ticks between them too when the axis spans less than two decades."""
+    if not (value > 0 and math.isfinite(value)):
+        return ""
+    exp = math.log10(value)
+    if abs(exp - round(exp)) < 1e-9:
+        e = round(exp)
+        return "1" if e == 0 else "10" if e == 1 else "10" + str(e).translate(_SUPERSCRIPT)
+    lo, hi = axis.get_view_interval()  # type: ignore[attr-defined]
+    if lo > 0 and hi > 0 and math.log10(max(lo, hi) / min(lo, hi)) < 2:
+        return f"{value:g}"
+    return ""
+
+
+def log_scale(ax: Axes, which: str = "y") -> Axes:
+    """Put ``ax``'s ``which`` axis ("x" or "y") on a log scale with plain-text tick labels
+    (:func:`_log_tick`)."""
+    from matplotlib.ticker import FuncFormatter
+
+    axis = ax.yaxis if which == "y" else ax.xaxis
+    (ax.set_yscale if which == "y" else ax.set_xscale)("log")
+    formatter = FuncFormatter(lambda v, _pos: _log_tick(v, axis))
+    axis.set_major_formatter(formatter)
+    axis.set_minor_formatter(formatter)
+    return ax
 
 
 def color(controller: str, index: int = 0) -> str:

@@ -78,6 +78,8 @@ class Section:
         command: the shell command that regenerates the inputs of this item.
         missing: what could not be shown and why (rendered as a visible notice).
         notes: text after the content.
+        verdicts: the section's findings in a line each, computed from the data, for the
+            report's summary at the top (:attr:`Report.glance`).
     """
 
     key: str
@@ -89,6 +91,7 @@ class Section:
     command: str = ""
     missing: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    verdicts: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,7 +140,10 @@ class Report:
         summary: opening paragraphs.
         sections: the items, in order.
         reproducibility: the reproducibility block.
-        missing: report-wide list of what is missing (also shown per section).
+        missing: report-wide list of what is missing (shown per section; ``wpsim report``
+            prints it).
+        glance: the summary at the top, a line each: the sections' verdicts, then what is
+            missing in one short list.
     """
 
     name: str
@@ -146,6 +152,7 @@ class Report:
     sections: tuple[Section, ...]
     reproducibility: Reproducibility
     missing: tuple[str, ...] = field(default=())
+    glance: tuple[str, ...] = field(default=())
 
     def figures(self) -> list[FigureRef]:
         return [f for s in self.sections for f in s.figures]

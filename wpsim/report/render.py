@@ -43,6 +43,8 @@ details { margin: 8px 0; font-size: 13px; }
 code { font-family: ui-monospace, "DejaVu Sans Mono", Menlo, Consolas, monospace; }
 .missing { background: #fff8c5; border: 1px solid #d4a72c; padding: 8px 12px;
   border-radius: 6px; margin: 10px 0; }
+.glance { background: #f6f8fa; border: 1px solid #d0d7de; padding: 8px 14px;
+  border-radius: 6px; margin: 12px 0; }
 .toc { font-size: 14px; }
 .small { font-size: 12.5px; color: #57606a; }
 """
@@ -58,8 +60,8 @@ _PAGE = Template(
 </head>
 <body>
 <h1>$title</h1>
+$glance
 $summary
-$missing
 <nav class="toc"><strong>Contents</strong><ol>
 $toc
 </ol></nav>
@@ -126,6 +128,13 @@ def _html_missing(items: tuple[str, ...]) -> str:
         return ""
     lis = "".join(f"<li>{_t(m)}</li>" for m in items)
     return f'<div class="missing"><strong>Missing:</strong><ul>{lis}</ul></div>'
+
+
+def _html_glance(items: tuple[str, ...]) -> str:
+    if not items:
+        return ""
+    lis = "".join(f"<li>{_t(m)}</li>" for m in items)
+    return f'<div class="glance"><strong>At a glance</strong><ul>{lis}</ul></div>'
 
 
 def _html_block(b: Preformatted) -> str:
@@ -203,7 +212,7 @@ def to_html(report: Report) -> str:
         title=_e(report.title),
         css=_CSS,
         summary="\n".join(f"<p>{_t(p)}</p>" for p in report.summary),
-        missing=_html_missing(report.missing),
+        glance=_html_glance(report.glance),
         toc=toc,
         sections="\n".join(_html_section(s) for s in report.sections),
         repro=repro,
@@ -283,9 +292,10 @@ def to_markdown(report: Report) -> str:
     """The report as GitHub-flavoured Markdown (images by relative path)."""
     versions, seeds, inputs = _repro_rows(report)
     out = [f"# {md_escape(report.title)}", ""]
+    if report.glance:
+        out += ["**At a glance:**", "", *(f"- {_md_text(m)}" for m in report.glance), ""]
     for p in report.summary:
         out += [_md_text(p), ""]
-    out += _md_missing(report.missing)
     out += ["Contents:", ""]
     out += [f"{i}. {md_escape(s.title)}" for i, s in enumerate(report.sections, 1)]
     out += [f"{len(report.sections) + 1}. Reproducibility", ""]

@@ -1,12 +1,17 @@
-"""The report's opening paragraphs: what it compares and from which inputs."""
+"""The report's opening: the summary at a glance (:func:`glance`: the sections' verdicts, then
+what is missing in one short list) and the paragraphs on what it compares and from which
+inputs (:func:`summary`)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from wpsim.report.inputs import CONTROLLER_ORDER, Inputs
+from wpsim.report.model import Section
 from wpsim.report.tables import controller_rank
 from wpsim.report.text import short_list
 
-__all__ = ["summary"]
+__all__ = ["glance", "summary"]
 
 
 def summary(inputs: Inputs) -> tuple[str, ...]:
@@ -29,3 +34,27 @@ def summary(inputs: Inputs) -> tuple[str, ...]:
         "mm/s, rad/s, s.",
         *inputs.notes,
     )
+
+
+def _label(item: str) -> str:
+    """The short name of a missing item: its text before the first ": " or " (" (the rest,
+    with the command that makes it, is in its section)."""
+    cuts = [i for i in (item.find(": "), item.find(" (")) if i > 0]
+    return item[: min(cuts)] if cuts else item
+
+
+def glance(sections: Sequence[Section]) -> tuple[str, ...]:
+    """The report's summary at the top, computed from the data: every section's verdicts
+    (:attr:`Section.verdicts`), then what is missing as one short list (each section says
+    which command makes it)."""
+    lines = [v for s in sections for v in s.verdicts]
+    missing = list(dict.fromkeys(_label(m) for s in sections for m in s.missing))
+    if not lines:
+        lines.append("No finding: these inputs hold none of the runs a verdict is made of.")
+    if missing:
+        lines.append(
+            "Not in these inputs (each section says which command makes it): "
+            + "; ".join(missing)
+            + "."
+        )
+    return tuple(lines)

@@ -6,7 +6,9 @@ Table III is :func:`wpsim.paper.table3`, the same aggregation as ``wpsim paper``
 - :func:`max_cross_track_table`: max |T| over a run (mm), per controller;
 - :func:`nominal_runs`: the unperturbed run of each (scenario, controller), for the figures;
 - :func:`turn_angle_table`: errors per turn-angle bin (:func:`wpsim.analysis.turn_table`);
-- :func:`controller_rank`, :func:`peer_order`: the order in which the report shows controllers.
+- :func:`controller_rank`, :func:`peer_order`: the order in which the report shows controllers;
+- :func:`constant_metrics`: the metrics a controller holds constant by construction (never
+  ranked).
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from wpsim import defaults
 from wpsim.report.inputs import CONTROLLER_ORDER, Inputs
 
 __all__ = [
+    "WHOLE_METRICS",
+    "constant_metrics",
     "controller_rank",
     "default_gains",
     "max_cross_track_table",
@@ -27,6 +31,42 @@ __all__ = [
     "peer_order",
     "turn_angle_table",
 ]
+
+
+#: The whole-run means of :func:`wpsim.analysis.scenario_table` and the run column each is the
+#: mean of.
+WHOLE_METRICS: dict[str, str] = {
+    "mean_cross_track": "mean_cross_track",
+    "mean_velocity_error": "mean_velocity_error",
+    "mean_max_cross_track": "max_cross_track",
+    "angular_effort": "angular_effort",
+    "time_to_goal": "time_to_goal",
+}
+
+
+def constant_metrics(
+    runs: pl.DataFrame, metrics: dict[str, str] = WHOLE_METRICS
+) -> dict[tuple[str, str], dict[str, float]]:
+    """The metrics (keys of ``metrics``, each the mean of a run column) that take one value in
+    every run of a (controller, gain set) of two runs or more, with that value: constant by
+    construction (pure pursuit drives at v_r, so its eq. 13 is 0 in every run). Such a metric
+    tells nothing about the runs; the report marks it and never ranks it."""
+    aggs = []
+    for name, col in metrics.items():
+        c = pl.col(col)
+        aggs.append(((c.min() == c.max()) & (c.null_count() == 0)).alias(f"{name}__same"))
+        aggs.append(c.min().alias(f"{name}__value"))
+    grouped = (
+        runs.group_by("controller", "gain_set")
+        .agg(pl.len().alias("_n"), *aggs)
+        .filter(pl.col("_n") >= 2)
+    )
+    out: dict[tuple[str, str], dict[str, float]] = {}
+    for r in grouped.iter_rows(named=True):
+        same = {m: float(r[f"{m}__value"]) for m in metrics if r[f"{m}__same"]}
+        if same:
+            out[(r["controller"], r["gain_set"])] = same
+    return out
 
 
 def max_cross_track_table(runs: pl.DataFrame) -> pl.DataFrame:
@@ -91,6 +131,7 @@ def turn_angle_table(
     logs them)."""
     from wpsim import analysis
     from wpsim.logs import Legs
+    from wpsim.report.text import INTERVALS
 
     runs_parts, legs_parts, missing = [], [], []
     for i, log in enumerate(inputs.sweeps):
@@ -124,7 +165,7 @@ def turn_angle_table(
         "A turn's errors are eq. 12 and eq. 13 over the samples from the switch to waypoint k "
         "to the switch to waypoint k + 1 (the last turn keeps the final leg); each run is "
         "averaged over its turns in the bin, and runs are the independent units "
-        f"({analysis.BIN_WIDTH:g}° bins, 95 % Student-t intervals; wpsim.analysis.turn_table)."
+        f"({analysis.BIN_WIDTH:g}° bins, {INTERVALS}; wpsim.analysis.turn_table)."
     )
     return table, how, missing
 

@@ -17,7 +17,10 @@ import polars as pl
 from wpsim.kernel import fmath
 
 __all__ = [
+    "CONSTANT",
+    "INTERVALS",
     "ci_text",
+    "first_clause",
     "gain_list",
     "gains_text",
     "geometry_text",
@@ -106,9 +109,31 @@ def geometry_text(row: dict[str, Any]) -> str:
     return f"{row['scenario']}: {segs}, {turn_txt}"
 
 
-def ci_text(row: dict[str, Any], name: str, digits: int = 2) -> str:
-    """ "2.01 [1.95, 2.07]": ``row[name]`` with its ``_ci_low`` / ``_ci_high`` if present."""
+#: How the tables' intervals are made (:func:`wpsim.analysis._with_t_interval`), for captions.
+INTERVALS = (
+    "95 % Student-t intervals over runs (on a log scale for a quantity that cannot be negative "
+    "whose t-interval would reach below 0; none below 5 runs, too few for one)"
+)
+#: The mark of a metric that is constant by construction (:func:`wpsim.report.tables.
+#: constant_metrics`).
+CONSTANT = "constant"
+
+
+def ci_text(row: dict[str, Any], name: str, digits: int = 2, *, constant: bool = False) -> str:
+    """ "2.01 [1.95, 2.07]": ``row[name]`` with its ``_ci_low`` / ``_ci_high`` if present;
+    with ``constant``, "0.00 (constant)": the metric is the same in every run, by construction
+    (:func:`wpsim.report.tables.constant_metrics`), and has no interval to show."""
+    if constant:
+        return f"{num(row[name], digits)} ({CONSTANT})"
     lo, hi = row.get(f"{name}_ci_low"), row.get(f"{name}_ci_high")
     if lo is None or hi is None:
         return num(row[name], digits)
     return f"{num(row[name], digits)} [{num(lo, digits)}, {num(hi, digits)}]"
+
+
+def first_clause(text: str) -> str:
+    """The first clause of a finding, up to its first ": " or "; " or sentence end, ending
+    in a full stop (for the report's summary at the top)."""
+    cut = min((i for i in (text.find(": "), text.find("; "), text.find(". ")) if i > 0), default=-1)
+    head = text if cut < 0 else text[:cut]
+    return head.rstrip(".") + "."

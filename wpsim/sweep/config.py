@@ -563,3 +563,50 @@ class SweepKeys(configfile.keys_of(SweepConfig, "SweepKeys")):  # type: ignore[m
     def config(self, *, default_name: str = "sweep") -> SweepConfig:
         """The :class:`SweepConfig` of these keys (:meth:`SweepConfig.from_keys`)."""
         return SweepConfig.from_keys(self, default_name=default_name)
+
+    def to_argv(self) -> list[str]:
+        """The flags of ``wpsim sweep`` that give these keys (those given), so that a sweep
+        file's keys (or a log's recorded configuration) become a command that runs from any
+        directory. Nothing is read (``tuned`` files stay names)."""
+        words: list[str] = []
+        for k in self.flags():
+            value = getattr(self, k.dest)
+            if value is None:
+                continue
+            flag = f"--{k.name}"
+            if isinstance(value, bool):
+                words += [flag] if value else []
+            elif k.name == "realism":
+                words += [flag, ",".join(f"{n.replace('_', '-')}={_word(v)}" for n, v in value)]
+            elif k.name == "gains":
+                for name, g in value:
+                    words += [flag, f"{name}=" + ",".join(_word(v) for v in g)]
+            elif k.name == "robot":
+                words += [flag, _robot_word(parse_robot(value))]
+            elif isinstance(value, range) and len(value) > 2:
+                words += [flag, f"{value.start}:{value.stop}"]
+            elif isinstance(value, range | tuple | list):
+                words += [flag, ",".join(_word(v) for v in value)]
+            else:
+                words += [flag, _word(value)]
+        return words
+
+
+def _word(value: object) -> str:
+    """A value as a flag's text: floats exactly (``repr``: 1e-12, 0.03), the rest as text."""
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def _robot_word(platform: object) -> str:
+    """``--robot``'s text for a platform: as it was given, else its preset's name, else the
+    paper preset with every parameter set (``paper,wheel-track=160,...``)."""
+    from wpsim.robot import PARAMETERS, label
+
+    spec = getattr(platform, "spec", "")
+    if spec:
+        return spec
+    robot = platform.robot  # type: ignore[attr-defined]
+    name = label(robot)
+    if name != "custom":
+        return name
+    return "paper," + ",".join(f"{p.key}={_word(getattr(robot, p.name))}" for p in PARAMETERS)

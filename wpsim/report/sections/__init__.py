@@ -40,7 +40,7 @@ class SectionModule(Protocol):
     """What a section module provides."""
 
     FIGURES: tuple[str, ...]
-    build: Callable[[Context], Section]
+    build: Callable[[Context], Section | None]
 
 
 #: The sections, in the report's order.

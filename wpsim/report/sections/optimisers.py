@@ -10,7 +10,8 @@ from typing import Any
 
 from wpsim.report.context import Context
 from wpsim.report.model import Section, Table
-from wpsim.report.sections._steps import COMPARE_OPTIMISERS, step_command
+from wpsim.report.sections._steps import COMPARE_OPTIMISERS
+from wpsim.report.text import first_clause
 from wpsim.tune.compare import HV_REFERENCE, AlgorithmComparison, metric_cells
 from wpsim.tune.config import DEFAULT_PARTICLES
 from wpsim.tune.mopso import ALGORITHM_LABELS, DEFAULT_ALGORITHM
@@ -21,7 +22,7 @@ TITLE = "The optimiser: MOPSO, OMOPSO, SMPSO and random search on the paper's tu
 
 
 def build(ctx: Context) -> Section:
-    command = step_command(COMPARE_OPTIMISERS)
+    command = ctx.job.step(COMPARE_OPTIMISERS)
     default = (
         f"`wpsim tune` runs {ALGORITHM_LABELS[DEFAULT_ALGORITHM]} with {DEFAULT_PARTICLES} "
         "particles unless told otherwise (`--algorithm`, `--particles`); `--preset paper` runs "
@@ -44,9 +45,8 @@ def build(ctx: Context) -> Section:
     cmp: AlgorithmComparison = ctx.inputs.optimisers[-1]
     rows = cmp.table()
     paragraphs = [_setup_text(cmp), default]
-    paragraphs += [
-        _verdict(cmp, [r for r in rows if r["controller"] == c]) for c in cmp.controllers
-    ]
+    verdicts = [_verdict(cmp, [r for r in rows if r["controller"] == c]) for c in cmp.controllers]
+    paragraphs += verdicts
     tables = tuple(
         _table(cmp, c, [r for r in rows if r["controller"] == c]) for c in cmp.controllers
     )
@@ -56,6 +56,7 @@ def build(ctx: Context) -> Section:
         paragraphs=tuple(paragraphs),
         tables=tables,
         command=command,
+        verdicts=tuple(f"Optimisers: {first_clause(v)}" for v in verdicts),
     )
 
 

@@ -1,10 +1,13 @@
 """Beyond the paper: every controller of the random sweep on the same polylines, at its
 default and at its tuned gains (point A of its own tuning on other random polylines, by the
 optimiser its tuning summary names): whole-run metrics (:func:`wpsim.analysis.scenario_table`)
-and the breakdown by turn-angle bin (:func:`wpsim.analysis.turn_table`), with 95 % Student-t
-intervals over runs."""
+and the breakdown by turn-angle bin (:func:`wpsim.analysis.turn_table`), with 95 % intervals
+over runs (:data:`wpsim.report.text.INTERVALS`). A metric a controller holds constant by
+construction (pure pursuit's eq. 13) is marked and never ranked."""
 
 from __future__ import annotations
+
+import shlex
 
 import polars as pl
 
@@ -15,8 +18,8 @@ from wpsim.report.jobs import peer_tuning_paths, recorded_command
 from wpsim.report.model import FigureRef, Section, Table
 from wpsim.report.sections._random import random_caption, random_missing
 from wpsim.report.sections._tuned import tuning_algorithms
-from wpsim.report.tables import peer_order
-from wpsim.report.text import ci_text, num, sig
+from wpsim.report.tables import WHOLE_METRICS, constant_metrics, peer_order
+from wpsim.report.text import INTERVALS, ci_text, num, sig
 from wpsim.tune.mopso import ALGORITHM_LABELS, DEFAULT_ALGORITHM
 
 FIGURES: tuple[str, ...] = ("peers-turn-angle",)
@@ -31,33 +34,45 @@ def build(ctx: Context) -> Section:
     if runs.height == 0:
         return Section("peers", TITLE, missing=random_missing(ctx), command=command)
     missing: list[str] = []
-    if not (runs["gain_set"] == "tuned").any():
+    tuned = bool((runs["gain_set"] == "tuned").any())
+    shown = list(dict.fromkeys(peer_order(runs.select("controller", "gain_set"))["controller"]))
+    if not tuned:
+        words = shlex.split(ctx.job.peer_sweep)  # it reads the tunings of its controllers
+        at = words.index("--controllers") + 1 if "--controllers" in words else 0
+        first, *rest = words[at].split(",") if at else shown
+        also = f", and the same with --controller {', '.join(rest)}" if rest else ""
+        both = f"; `{ctx.job.reproduce}` does both" if ctx.job.reproduce else ""
         missing.append(
-            "tuned gains: no random run has the gain set 'tuned' (tune each controller with "
-            f"`{ctx.job.peer_tune_for('NAME')}`, then run `{ctx.job.peer_sweep}`; "
-            f"`{ctx.job.reproduce}` does both)"
+            "tuned gains: no random run has the gain set 'tuned' (tune each controller: "
+            f"`{ctx.job.peer_tune_for(first)}`{also}; then run `{ctx.job.peer_sweep}`{both})"
         )
     ctx.note("comparing every controller and gain set (wpsim.analysis.scenario_table)")
     whole = peer_order(analysis.scenario_table(runs))
-    tables = [_whole_table(whole, runs)]
+    constant = constant_metrics(runs, WHOLE_METRICS)
+    tables = [_whole_table(whole, runs, constant)]
     figures: list[FigureRef] = []
     algorithms = tuning_algorithms(logs, ALGORITHM_LABELS[DEFAULT_ALGORITHM])
     agg, how, more = ctx.turns()
     missing += [m for m in more if m not in missing]
     if agg is not None:
-        table, figure = _per_turn(ctx, agg, how, runs, algorithms)
+        table, figure = _per_turn(ctx, agg, how, runs, algorithms, constant)
         tables.append(table)
         figures.append(figure)
     n_paths = peer_tuning_paths(logs, ctx.job.peer_tune_paths)
+    tuned_text = (
+        f"'tuned' is point A of its own tuning, by {algorithms}, on {n_paths} other random "
+        "sharp-turn polylines (least mean square of eq. 12 and eq. 13, min–max normalised over "
+        f"its Pareto front; `{ctx.job.peer_tune_for(shown[0])}` for {shown[0]}). Point A "
+        "trades eq. 12 against eq. 13, so tuned gains are not better on both: read the two "
+        "columns together."
+        if tuned
+        else "no gain set of these runs is 'tuned'."
+    )
     paragraphs = (
         "Every controller on the same polylines, robot limits, time step and metrics. "
         "'default' is a controller's documented default gains (the paper's point A for "
-        f"standard and new); 'tuned' is point A of its own tuning, by {algorithms}, on "
-        f"{n_paths} other random sharp-turn polylines (least mean square of eq. 12 and eq. 13, "
-        f"min–max normalised over its Pareto front; `{ctx.job.peer_tune_for('NAME')}`). "
-        "Point A trades eq. 12 against eq. 13, so tuned gains are not better on both: read "
-        "the two columns together.",
-        "From these runs: " + _findings(whole) + ".",
+        "standard and new); " + tuned_text,
+        "From these runs: " + _findings(whole, constant) + ".",
     )
     return Section(
         "peers",
@@ -67,11 +82,15 @@ def build(ctx: Context) -> Section:
         figures=tuple(figures),
         command=command,
         missing=tuple(missing),
+        verdicts=(_glance(whole, constant, runs),),
     )
 
 
-def _whole_table(whole: pl.DataFrame, runs: pl.DataFrame) -> Table:
-    """Whole runs per controller and gain set (``whole``, from ``runs``), with the gains."""
+def _whole_table(
+    whole: pl.DataFrame, runs: pl.DataFrame, constant: dict[tuple[str, str], dict[str, float]]
+) -> Table:
+    """Whole runs per controller and gain set (``whole``, from ``runs``), with the gains; a
+    metric in ``constant`` (:func:`~wpsim.report.tables.constant_metrics`) is marked."""
     gain_text = {}
     for r in (
         runs.group_by("controller", "gain_set")
@@ -84,19 +103,24 @@ def _whole_table(whole: pl.DataFrame, runs: pl.DataFrame) -> Table:
             if len(sets) == 1
             else f"{len(sets)} sets"
         )
+
+    def cell(r: dict, name: str, digits: int = 2) -> str:
+        same = name in constant.get((r["controller"], r["gain_set"]), {})
+        return ci_text(r, name, digits, constant=same)
+
     rows = tuple(
         (
             r["controller"],
             r["gain_set"],
             gain_text.get((r["controller"], r["gain_set"]), ""),
             str(r["n_runs"]),
-            ci_text(r, "mean_cross_track"),
-            ci_text(r, "mean_velocity_error"),
-            ci_text(r, "mean_max_cross_track"),
+            cell(r, "mean_cross_track"),
+            cell(r, "mean_velocity_error"),
+            cell(r, "mean_max_cross_track"),
             num(r["max_cross_track"]),
             f"{r['n_arrived']}/{r['n_runs']}",
-            ci_text(r, "time_to_goal", 1),
-            ci_text(r, "angular_effort"),
+            cell(r, "time_to_goal", 1),
+            cell(r, "angular_effort"),
         )
         for r in whole.iter_rows(named=True)
     )
@@ -117,29 +141,39 @@ def _whole_table(whole: pl.DataFrame, runs: pl.DataFrame) -> Table:
         rows,
         align="lllrrrrrrrr",
         caption="Whole runs, per controller and gain set: means over runs of the per-run "
-        "metrics as logged (eq. 12, eq. 13, a run's max |T|, Σ|Δω| over the run) with 95 % "
-        "Student-t intervals over runs; max |T| over every run; time to goal over the arrived "
-        "runs.",
+        "metrics as logged (eq. 12, eq. 13, a run's max |T|, Σ|Δω| over the run) with "
+        f"{INTERVALS}; max |T| over every run; time to goal over the arrived runs. "
+        "(constant): the same value in every run, by construction of the controller (pure "
+        "pursuit drives at v_r, so its eq. 13 is 0), never ranked.",
         key="peers",
     )
 
 
 def _per_turn(
-    ctx: Context, agg: pl.DataFrame, how: str, runs: pl.DataFrame, algorithms: str
+    ctx: Context,
+    agg: pl.DataFrame,
+    how: str,
+    runs: pl.DataFrame,
+    algorithms: str,
+    constant: dict[tuple[str, str], dict[str, float]],
 ) -> tuple[Table, FigureRef]:
     """The per-turn table ``agg`` of every controller and gain set (``how`` defines it) and
     its figure: eq. 12, eq. 13, max |T| and Σ|Δω| per turn against the turn angle."""
     agg = peer_order(agg).with_columns(
         ((pl.col("turn_lo") + pl.col("turn_hi")) / 2).alias("turn_deg")
     )
+
+    def same(r: dict, name: str) -> bool:  # constant over whole runs: in every turn too
+        return name in constant.get((r["controller"], r["gain_set"]), {})
+
     rows = tuple(
         (
             r["controller"],
             r["gain_set"],
             f"{r['turn_lo']:.0f}–{r['turn_hi']:.0f}",
             str(r["n_runs"]),
-            ci_text(r, "mean_cross_track"),
-            ci_text(r, "mean_velocity_error"),
+            ci_text(r, "mean_cross_track", constant=same(r, "mean_cross_track")),
+            ci_text(r, "mean_velocity_error", constant=same(r, "mean_velocity_error")),
             num(r["max_abs_cross_track"]),
             num(r["p95_abs_cross_track"]),
             f"{r['n_arrived']}/{r['n_runs']}",
@@ -190,7 +224,7 @@ def _per_turn(
             title=ttl,
             legend=False,
         )
-    axes[1, 1].set_yscale("log")
+    figs.log_scale(axes[1, 1])
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=8)
     ctx.save(fig, "peers-turn-angle")
@@ -204,9 +238,39 @@ def _per_turn(
     return table, figure
 
 
-def _best(table: pl.DataFrame, column: str, label: str, unit: str) -> str:
+#: The whole-run metrics ranked, with their names and units.
+_RANKED: tuple[tuple[str, str, str], ...] = (
+    ("mean_cross_track", "eq. 12", "mm"),
+    ("mean_velocity_error", "eq. 13", "mm/s"),
+    ("mean_max_cross_track", "run's max |T|", "mm"),
+    ("angular_effort", "angular effort", "rad/s"),
+    ("time_to_goal", "time to goal", "s"),
+)
+
+
+def _ranked(
+    table: pl.DataFrame, column: str, constant: dict[tuple[str, str], dict[str, float]]
+) -> pl.DataFrame:
+    """The rows of ``table`` with a value of ``column``, lowest first, without those whose
+    ``column`` is constant by construction."""
+    keep = [
+        column not in constant.get((c, g), {})
+        for c, g in zip(table["controller"], table["gain_set"], strict=True)
+    ]
+    return table.filter(pl.Series(keep, dtype=pl.Boolean) & pl.col(column).is_not_null()).sort(
+        column
+    )
+
+
+def _best(
+    table: pl.DataFrame,
+    column: str,
+    label: str,
+    unit: str,
+    constant: dict[tuple[str, str], dict[str, float]],
+) -> str:
     """ "lowest eq. 12 (mm): switching (default) 1.47, then …" over the rows of ``table``."""
-    ranked = table.filter(pl.col(column).is_not_null()).sort(column)
+    ranked = _ranked(table, column, constant)
     if ranked.height == 0:
         return ""
     parts = [
@@ -216,16 +280,28 @@ def _best(table: pl.DataFrame, column: str, label: str, unit: str) -> str:
     return f"lowest {label} ({unit}): " + ", then ".join(parts)
 
 
-def _findings(whole: pl.DataFrame) -> str:
-    """The three best of each whole-run metric, and which runs did not arrive."""
+def _constant_text(constant: dict[tuple[str, str], dict[str, float]]) -> str:
+    """ "pure_pursuit (default)'s eq. 13 is 0.00 in every run": the metrics not ranked."""
+    labels = {c: label for c, label, _ in _RANKED}
+    parts = [
+        f"{c} ({g})'s {labels[m]} is {num(v)} in every run"
+        for (c, g), metrics in sorted(constant.items())
+        for m, v in metrics.items()
+        if m in labels
+    ]
+    if not parts:
+        return ""
+    return "not ranked, as constant by construction: " + ", ".join(parts)
+
+
+def _findings(whole: pl.DataFrame, constant: dict[tuple[str, str], dict[str, float]]) -> str:
+    """The three best of each whole-run metric (a metric constant by construction not
+    ranked), and which runs did not arrive."""
     findings = [
         s
         for s in (
-            _best(whole, "mean_cross_track", "eq. 12", "mm"),
-            _best(whole, "mean_velocity_error", "eq. 13", "mm/s"),
-            _best(whole, "mean_max_cross_track", "run's max |T|", "mm"),
-            _best(whole, "angular_effort", "angular effort", "rad/s"),
-            _best(whole, "time_to_goal", "time to goal", "s"),
+            *(_best(whole, c, label, unit, constant) for c, label, unit in _RANKED),
+            _constant_text(constant),
         )
         if s
     ]
@@ -240,3 +316,24 @@ def _findings(whole: pl.DataFrame) -> str:
         )
     )
     return "; ".join(findings)
+
+
+def _glance(
+    whole: pl.DataFrame, constant: dict[tuple[str, str], dict[str, float]], runs: pl.DataFrame
+) -> str:
+    """The best controller and gain set for each of eq. 12, eq. 13 and a run's max |T| on the
+    random polylines, with its interval, for the report's summary."""
+    n_paths = runs.select("seed", "path").unique().height
+    parts = []
+    for column, label, unit in _RANKED[:3]:
+        ranked = _ranked(whole, column, constant)
+        if ranked.height:
+            r = ranked.row(0, named=True)
+            parts.append(f"{label} {r['controller']} ({r['gain_set']}) {ci_text(r, column)} {unit}")
+    best = "; ".join(parts) if parts else "no metric to rank"
+    skipped = _constant_text(constant)
+    return (
+        f"On {n_paths} random sharp-turn polylines, the lowest {best} (95 % intervals over runs)"
+        + (f"; {skipped}" if skipped else "")
+        + "."
+    )

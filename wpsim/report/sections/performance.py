@@ -156,7 +156,11 @@ def read_manifest(folder: Path) -> Manifest:
     return Manifest(folder, data)
 
 
-def build(ctx: Context) -> Section:
+def build(ctx: Context) -> Section | None:
+    """The section, or None without a performance folder (a report built outside wpsim's
+    checkout, whose benchmark page measures that checkout, not these logs)."""
+    if ctx.performance_dir is None:
+        return None
     ctx.note("reading the performance page")
     try:
         manifest = read_manifest(ctx.performance_dir)

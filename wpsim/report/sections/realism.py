@@ -29,10 +29,11 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from wpsim import analysis, mainjob
+from wpsim import analysis
 from wpsim.paper import check_conclusion, table3
 from wpsim.report.context import Context
 from wpsim.report.inputs import PAPER_SCENARIOS, robot_model_of
+from wpsim.report.jobs import MainJob
 from wpsim.report.model import Section, Table
 from wpsim.report.tables import nominal_runs
 from wpsim.report.text import num
@@ -54,30 +55,17 @@ STEPS: dict[str, str] = {
     "tune": "tune {controller} (realistic)",
 }
 
-_FALLBACK: dict[str, str] = {
-    "paper": "wpsim sweep data/sweeps/paper-realism.toml --out data/runs/paper-realism.mcap",
-    "random": "wpsim sweep data/sweeps/random-sharp-realism.toml --out "
-    "data/runs/random-sharp-realism.mcap",
-    "random_rtuned": "wpsim sweep data/sweeps/random-sharp-realism.toml --controllers "
-    "standard,new --tuned data/runs/realism/tune-standard-smpso-seed0.json,"
-    "data/runs/realism/tune-new-smpso-seed0.json --out data/runs/random-sharp-realism-rtuned.mcap",
-    "tune": "wpsim tune --controller {controller} --robot-model realistic --noise-replicates 2 "
-    "--scenario random --n-paths 8 --path-seed 1000 --out data/runs/realism",
-}
-
 DEFAULT = "default"
 TUNED_IDEAL = "tuned (ideal)"
 TUNED_REAL = "tuned (realistic)"
 
 
-def _command(role: str, controller: str = "new") -> str:
-    """The main job's command of ``role`` (:data:`STEPS`), or the equivalent ``wpsim`` command
-    when there is no main job here."""
-    name = STEPS[role].format(controller=controller)
-    try:
-        return mainjob.MainJob.from_toml(mainjob.DEFAULT_FILE).step(name).command
-    except (OSError, ValueError, KeyError):
-        return _FALLBACK[role].format(controller=controller)
+def _command(job: MainJob, role: str, controller: str = "new") -> str:
+    """The main job's command of ``role`` (:data:`STEPS`), runnable from here
+    (:mod:`wpsim.report.jobs`)."""
+    if role == "tune":
+        return job.for_controller(STEPS["tune"].format(controller="new"), controller)
+    return job.step(STEPS[role])
 
 
 # --------------------------------------------------------------------------- inputs
@@ -133,15 +121,16 @@ def gain_labels(runs: pl.DataFrame, tuned_realistic: dict[str, np.ndarray]) -> p
 
 def build(ctx: Context) -> Section:
     runs = ctx.inputs.realism
+    paper_cmd, random_cmd = _command(ctx.job, "paper"), _command(ctx.job, "random")
     if runs is None or runs.height == 0:
         return Section(
             "realism",
             TITLE,
             missing=(
                 "runs under both robot models: no sweep log holds runs of the realistic model "
-                f"(make them with `{_command('paper')}` and `{_command('random')}`)",
+                f"(make them with `{paper_cmd}` and `{random_cmd}`)",
             ),
-            command=_command("random"),
+            command=random_cmd,
         )
     tuned_real = realistic_tunings(ctx.inputs.realism_tunes)
     runs = gain_labels(runs, tuned_real)
@@ -157,18 +146,20 @@ def build(ctx: Context) -> Section:
     ]
     tables: list[Table] = []
     notes: list[str] = []
+    verdicts: list[str] = []
     if paper.height:
         ctx.note("Table III under both robot models")
         table, text = _table3(paper)
         tables.append(table)
         paragraphs += text
+        verdicts += [f"Realistic robot: {t}" for t in text if t.startswith("Under the realistic")]
         ctx.note("reading the wheel speeds of the paper's trajectories")
         accel = _accelerations(ctx, paper)
         if accel is not None:
             tables.append(accel[0])
             paragraphs.append(accel[1])
     else:
-        missing.append(f"Table III under both models: run `{_command('paper')}`")
+        missing.append(f"Table III under both models: run `{_command(ctx.job, 'paper')}`")
     if rand.height:
         ctx.note("the random sharp-turn comparison under both robot models")
         table, text = _random(rand)
@@ -181,32 +172,33 @@ def build(ctx: Context) -> Section:
         if not (rand["gains_label"] == TUNED_IDEAL).any():
             missing.append(
                 "ideal-tuned gains: no run of the comparison has tuned gains (run "
-                f"`{_command('random')}` after the peer tunings)"
+                f"`{_command(ctx.job, 'random')}` after the peer tunings)"
             )
         if not tuned_real:
             missing.append(
                 "a tuning under the realistic model: none among the inputs (run "
-                f"`{_command('tune')}` and `{_command('random_rtuned')}`)"
+                f"`{_command(ctx.job, 'tune')}` and `{_command(ctx.job, 'random_rtuned')}`)"
             )
         elif not (rand["gains_label"] == TUNED_REAL).any():
             missing.append(
                 "runs at the realistic-tuned gains: none among the inputs (run "
-                f"`{_command('random_rtuned')}`)"
+                f"`{_command(ctx.job, 'random_rtuned')}`)"
             )
         cross = _cross_tuning(rand)
         if cross is not None:
             tables.append(cross[0])
             paragraphs += cross[1]
     else:
-        missing.append(f"the random comparison under both models: run `{_command('random')}`")
+        missing.append(f"the random comparison under both models: run `{random_cmd}`")
     return Section(
         "realism",
         TITLE,
         paragraphs=tuple(paragraphs),
         tables=tuple(tables),
-        command=_command("random"),
+        command=random_cmd,
         missing=tuple(missing),
         notes=tuple(notes),
+        verdicts=tuple(verdicts),
     )
 
 

@@ -33,8 +33,8 @@ from wpsim.report.context import Context
 from wpsim.report.inputs import TABLE3_METRICS
 from wpsim.report.jobs import recorded_command
 from wpsim.report.model import FigureRef, Section, Table
-from wpsim.report.sections._steps import SENSITIVITY, step_command
-from wpsim.report.text import num
+from wpsim.report.sections._steps import SENSITIVITY
+from wpsim.report.text import first_clause, num
 
 FIGURES: tuple[str, ...] = ("sensitivity-fit",)
 
@@ -51,7 +51,7 @@ AXIS_NAMES: dict[str, str] = {
 
 def build(ctx: Context) -> Section:
     runs = ctx.inputs.sensitivity
-    default_command = step_command(SENSITIVITY)
+    default_command = ctx.job.step(SENSITIVITY)
     if runs is None or runs.height == 0:
         return Section(
             "sensitivity",
@@ -85,7 +85,8 @@ def build(ctx: Context) -> Section:
         .head(5)
     )
     paragraphs = [_box_text(s, runs.height), _fit_text(s, best, default)]
-    paragraphs += [_never_text(s), _claims_text(s), _conclusion_text(s)]
+    claims = _claims_text(s)
+    paragraphs += [_never_text(s), claims, _conclusion_text(s)]
     tables = [_best_table(best, default)]
     if best.height:
         tables.append(_cells_table(s, best.row(0, named=True), default))
@@ -110,6 +111,7 @@ def build(ctx: Context) -> Section:
         tables=tuple(tables),
         figures=tuple(figures),
         command=command,
+        verdicts=(f"Sensitivity of Table III: {first_clause(claims)}",),
     )
 
 
@@ -514,7 +516,7 @@ def _figure(ctx: Context, s: Sensitivity) -> None:
         ax.set_xticks(np.arange(len(values)), [_value(axis, v) for v in values])
         ax.tick_params(axis="x", labelrotation=45 if axis == "spread" else 0)
         ax.set_xlabel(AXIS_NAMES[axis])
-        ax.set_yscale("log")
+        figs.log_scale(ax)
         ax.axhline(1.0, color="0.6", linewidth=0.8)
         if i == 0:
             ax.set_ylabel("best factor to Table III")

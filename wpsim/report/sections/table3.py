@@ -49,6 +49,7 @@ def build(ctx: Context) -> Section:
         command=recorded_command(ctx.inputs.logs_of(runs), ctx.job.sweep_paper),
         missing=missing,
         notes=tuple(notes),
+        verdicts=tuple(f"Table III: {p}" for p in paragraphs[:1]),
     )
 
 

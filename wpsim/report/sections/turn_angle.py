@@ -11,8 +11,8 @@ from wpsim.report.context import Context
 from wpsim.report.inputs import TABLE3_METRICS
 from wpsim.report.model import FigureRef, Section, Table
 from wpsim.report.sections._random import random_caption, random_inputs
-from wpsim.report.tables import default_gains
-from wpsim.report.text import num
+from wpsim.report.tables import WHOLE_METRICS, constant_metrics, default_gains
+from wpsim.report.text import CONSTANT, num
 
 FIGURES: tuple[str, ...] = ("turn-angle-errors",)
 
@@ -43,7 +43,7 @@ def build(ctx: Context) -> Section:
         )
     ctx.save(fig, "turn-angle-errors")
     caption = (
-        "Lines: mean per turn-angle bin; bands: 95 % confidence interval over runs. "
+        "Lines: mean per turn-angle bin; bands: 95 % interval over runs (none below 5 runs). "
         + how
         + " "
         + random_caption(runs)
@@ -51,15 +51,27 @@ def build(ctx: Context) -> Section:
     return Section(
         "turn-angle",
         TITLE,
-        tables=(_table(agg, how),),
+        tables=(_table(agg, how, constant_metrics(runs, WHOLE_METRICS)),),
         figures=(FigureRef("turn-angle-errors", "Errors against turn angle", caption),),
         command=command,
         missing=tuple(missing),
     )
 
 
-def _table(agg: pl.DataFrame, how: str) -> Table:
-    """The per-turn table ``agg`` (default gains) as shown; ``how`` defines it."""
+def _interval(r: dict, name: str, constant: dict[tuple[str, str], dict[str, float]]) -> str:
+    """ "1.95–2.07", or why there is none: the metric is constant by construction for the
+    controller (the same in every run), or the bin has fewer than 5 runs."""
+    if name in constant.get((r["controller"], r["gain_set"]), {}):
+        return f"({CONSTANT})"
+    lo, hi = r[f"{name}_ci_low"], r[f"{name}_ci_high"]
+    if lo is None or hi is None:
+        return f"(n = {r['n_runs']}: none)"
+    return f"{num(lo)}–{num(hi)}"
+
+
+def _table(agg: pl.DataFrame, how: str, constant: dict[tuple[str, str], dict[str, float]]) -> Table:
+    """The per-turn table ``agg`` (default gains) as shown; ``how`` defines it; a metric in
+    ``constant`` (:func:`~wpsim.report.tables.constant_metrics`) has no interval."""
     rows = tuple(
         (
             r["controller"],
@@ -67,9 +79,9 @@ def _table(agg: pl.DataFrame, how: str) -> Table:
             str(r["n_runs"]),
             str(r["n_segments"]),
             num(r["mean_cross_track"]),
-            f"{num(r['mean_cross_track_ci_low'])}–{num(r['mean_cross_track_ci_high'])}",
+            _interval(r, "mean_cross_track", constant),
             num(r["mean_velocity_error"]),
-            f"{num(r['mean_velocity_error_ci_low'])}–{num(r['mean_velocity_error_ci_high'])}",
+            _interval(r, "mean_velocity_error", constant),
             num(r["max_abs_cross_track"]),
             f"{100 * r['arrival_rate']:.0f} %",
         )
@@ -90,6 +102,7 @@ def _table(agg: pl.DataFrame, how: str) -> Table:
         ),
         rows,
         align="llrrrlrlrr",
-        caption=f"Per controller and turn-angle bin. {how}",
+        caption=f"Per controller and turn-angle bin. {how} (constant): the same value in every "
+        "run, by construction of the controller (pure pursuit drives at v_r: eq. 13 = 0).",
         key="turn-angle",
     )
