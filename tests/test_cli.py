@@ -159,6 +159,9 @@ def test_table_output_has_units(capsys: pytest.CaptureFixture[str]) -> None:
     lines = out.splitlines()
     for name, (_, unit) in METRIC_COLUMNS.items():
         row = next(line for line in lines if line.startswith(name + " "))
+        if name == "waypoints_reached":  # "2 of 2", counted after the start
+            unit = "waypoints after the start (waypoint 0 is where the robot starts)"
+            assert " 2 of 2 " in row, row
         assert row.rstrip().endswith(unit), row
     assert "mm (eq. 12)" in out
     assert "mm/s (eq. 13)" in out
