@@ -317,3 +317,22 @@ def test_csv_with_a_byte_order_mark_and_a_heading_column_runs(
     record = json.loads(out.out)
     assert record["arrived"]
     assert record["path"]["length"] == pytest.approx(900.0)  # 0.5 m + 0.4 m, in mm
+
+
+def test_the_papers_gains_on_another_robot_warn(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Default gains are the paper robot's (mm): on a TurtleBot a command says so, and how to
+    tune them; with gains of one's own, or on the paper's robot, nothing is said."""
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    assert _run(["run", "--robot", "turtlebot3", "--json"]) == 0
+    (warning,) = capsys.readouterr().err.strip().splitlines()
+    assert warning.startswith("wpsim run: warning: the default gains of new are tuned for")
+    assert "wpsim tune --robot turtlebot3 --controller new" in warning
+    assert _run(["run", "--robot", "turtlebot3", "--gains", "0.0076,0.17", "--json"]) == 0
+    assert _run(["run", "--json"]) == 0
+    assert capsys.readouterr().err == ""
+    sweep = ["sweep", "--scenarios", "turn-90", "--robot", "turtlebot3", "--out", "tb.mcap"]
+    assert _run(sweep) == 0
+    assert "wpsim sweep: warning: the default gains of standard, new" in capsys.readouterr().err

@@ -107,3 +107,104 @@ def test_robot_is_frozen() -> None:
     with pytest.raises(dataclasses.FrozenInstanceError):
         PAPER.v_ref = 1.0  # type: ignore[misc]
     assert isinstance(PAPER, Robot)
+
+
+# --------------------------------------------------------------------------- presets, files
+
+
+def test_turtlebot3_preset_is_robotis_burger() -> None:
+    """The values ROBOTIS publishes (docs/robots.md cites each file and line)."""
+    from wpsim.robot import PRESETS, REALISTIC_OVERRIDES, TURTLEBOT3_BURGER, top_speed
+
+    assert PRESETS["turtlebot3"] is TURTLEBOT3_BURGER
+    assert TURTLEBOT3_BURGER.wheel_track == 160.0  # separation: 0.160 m
+    assert TURTLEBOT3_BURGER.wheel_radius == 33.0  # radius: 0.033 m
+    assert (TURTLEBOT3_BURGER.v_max, TURTLEBOT3_BURGER.omega_max) == (220.0, 2.84)
+    assert TURTLEBOT3_BURGER.wheel_speed_max == pytest.approx(61 * 2 * math.pi / 60)  # 61 rpm
+    # the firmware's own top speed, the wheel at 61 rpm: 210.8 mm/s, below the teleop's 220
+    assert top_speed(TURTLEBOT3_BURGER) == pytest.approx(33.0 * 2 * math.pi * 61 / 60)
+    model = dict(REALISTIC_OVERRIDES["turtlebot3"])
+    assert model["encoder_ticks"] == 4096  # 0.087890625 degrees per tick
+    assert model["wheel_accel_max"] == pytest.approx(2500.0 / 33.0)  # 2.5 m/s^2 at the rim
+
+
+def test_a_robot_from_a_name_a_file_a_table_or_overrides(tmp_path) -> None:
+    from wpsim.robot import PARAMETERS, TURTLEBOT3_BURGER, parse_robot, table_of
+
+    assert parse_robot("paper").robot == PAPER
+    assert parse_robot("paper").is_paper
+    assert parse_robot("paper,v-ref=60").robot == dataclasses.replace(PAPER, v_ref=60.0)
+    file = tmp_path / "mine.toml"
+    file.write_text(
+        'preset = "turtlebot3"\nwheel-radius = 35\n[realistic]\nlatency = 0\n', encoding="utf-8"
+    )
+    mine = parse_robot(str(file))
+    assert mine.robot == dataclasses.replace(TURTLEBOT3_BURGER, wheel_diameter=70.0)
+    assert dict(mine.realistic)["latency"] == 0.0  # the file's
+    assert dict(mine.realistic)["encoder_ticks"] == 4096  # the preset's
+    assert not mine.is_paper
+    again = parse_robot(table_of(mine))  # a table round-trips
+    assert (again.robot, dict(again.realistic)) == (mine.robot, dict(mine.realistic))
+    assert {p.key for p in PARAMETERS} <= set(table_of(mine))
+
+
+@pytest.mark.parametrize(
+    ("value", "match"),
+    [
+        ("tb3", r"unknown robot 'tb3'; choose a preset \(paper, turtlebot3\)"),
+        ("nowhere.toml", r"robot file 'nowhere.toml' does not exist"),
+        ("paper,v-ref", r"expected NAME\|FILE.toml\[,KEY=VALUE...\]"),
+        ("paper,vref=3", r"unknown key 'vref'"),
+        ("paper,v-ref=fast", r"v-ref: expected a number \(mm/s\)"),
+        ("paper,v-ref=500", r"v-ref \(500 mm/s\) must lie within v-min ... v-max"),
+        ("paper,v-ref=0", r"v-ref must be > 0 mm/s"),
+        ("paper,omega-max=0", r"omega-max must be > 0 rad/s"),
+        ("paper,wheel-track=-5", r"wheel-track must be > 0 mm"),
+        ("paper,wheel-speed-max=1", r"below the 2 rad/s that v-ref 40 mm/s asks of each wheel"),
+        ({"wheel-diameter": 40, "wheel-radius": 20}, r"not both"),
+        ({"preset": "nao"}, r"preset: expected one of paper, turtlebot3"),
+        ({"realistic": {"latency": -1}}, r"realistic: latency must be a finite number >= 0 s"),
+        ({"realistic": {"lag": 1}}, r"unknown robot-model parameter 'lag'"),
+        (3, r"expected a preset"),
+    ],
+)
+def test_bad_robots_are_one_line_with_units(value: object, match: str) -> None:
+    from wpsim.robot import parse_robot
+
+    with pytest.raises(ValueError, match=match) as info:
+        parse_robot(value)
+    assert "\n" not in str(info.value)
+
+
+def test_a_step_that_crosses_the_tolerance_circle_is_refused() -> None:
+    from wpsim.robot import check_step
+
+    check_step(PAPER, 0.25, 10.0)  # 80 mm/s x 0.25 s = 20 mm: just across 2 d_T
+    with pytest.raises(ValueError, match=r"moves up to 20.8 mm .* more than the 20 mm"):
+        check_step(PAPER, 0.26, 10.0)
+    with pytest.raises(ValueError, match=r"control period 0.3 s is too long"):
+        check_step(PAPER, 0.01, 10.0, period=0.3)  # the selector runs every control period
+
+
+def test_sweep_files_hold_a_robot_table_that_reads_back(tmp_path) -> None:
+    """A ``[robot]`` table in a sweep file: the log's configuration writes the robot as its
+    table and the realistic model in ``realism``, and reads back as the same sweep."""
+    import tomllib
+
+    from wpsim.sweep import SweepConfig
+
+    file = tmp_path / "tb.toml"
+    file.write_text(
+        'scenarios = ["turn-90"]\ncontrollers = ["new"]\nrobot-models = ["ideal", "realistic"]\n'
+        '[robot]\npreset = "turtlebot3"\nwheel-track = 150\n[robot.realistic]\nlatency = 0\n',
+        encoding="utf-8",
+    )
+    config = SweepConfig.from_toml(file)
+    assert config.robot.wheel_track == 150.0
+    assert dict(config.realism)["latency"] == 0.0
+    assert dict(config.realism)["encoder_ticks"] == 4096
+    again = SweepConfig.from_mapping(tomllib.loads(config.to_toml()), name=config.name)
+    assert again == config
+    plain = SweepConfig.from_mapping({"robot": "turtlebot3", "scenarios": ["turn-90"]})
+    assert plain.to_options()["robot"] == "turtlebot3"  # a preset is written by its name
+    assert plain.realism == ()  # the ideal model alone: no realistic overrides

@@ -317,3 +317,42 @@ def test_tuning_progress_counts_evaluations() -> None:
     assert "60/60 evaluations" in text
     assert "re-measuring point A" in text
     assert text.endswith("\n")
+
+
+def test_the_test_set_has_each_paths_own_time_limit() -> None:
+    """Held-out paths longer than the training turn are measured with 3 L / v_r + 20 s each,
+    as run and sweep do (issue 26: with the training turn's 50 s, one of these four timed
+    out, so "arrived 75 %" described the limit, not the gains)."""
+    from wpsim.tune.config import TuneKeys
+    from wpsim.tune.objective import TuningObjective, heading_offsets
+
+    config = TuneKeys(
+        controller="new", test_paths=4, evaluations=20, particles=10, validation_replicates=2
+    ).config()
+    result = tune(config)
+    assert result.settings.t_max == 50.0  # 2 x the 1000 mm turn / 40 mm/s
+    assert result.reference_test is not None
+    assert result.reference_test.arrived_fraction == 1.0
+    assert max(p.length for p in config.test_paths) > 1000.0
+    default = np.array([get("new").default_gains])
+    at_training_limit = TuningObjective(
+        get("new"),
+        config.test_paths,
+        config.robot,
+        result.settings,
+        heading_offsets(2),
+        require_arrival=False,
+    ).evaluate(default)
+    assert at_training_limit.arrived_fraction[0] < 1.0  # what the old limit did
+
+
+def test_tuning_file_names_carry_the_algorithm(tmp_path: Path) -> None:
+    from wpsim.tune.run import default_stem, outputs
+
+    base = TuneConfig(controller="new", out=str(tmp_path))
+    assert default_stem("new", 0, "smpso") == "tune-new-smpso-seed0"
+    smpso = outputs(base, "new")
+    mopso = outputs(dataclasses.replace(base, algorithm="mopso"), "new")
+    assert smpso[0].name == "tune-new-smpso-seed0.json"
+    assert mopso[1].name == "tune-new-mopso-seed0.mcap"
+    assert not set(smpso) & set(mopso)
