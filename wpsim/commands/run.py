@@ -229,9 +229,17 @@ def realism_from_args(args: argparse.Namespace, dt: float) -> Realism:
     return realism
 
 
-def realism_record(realism: Realism) -> dict[str, object]:
-    """The model as JSON values: its name and every parameter (None for inf / none)."""
-    out: dict[str, object] = {"name": realism.label}
+def model_name(args: argparse.Namespace, realism: Realism) -> str:
+    """The robot model's name: the preset's (``--robot-model``; for a model other than ideal,
+    the one of ``--robot``'s platform) when no parameter flag changed it, else ``custom``."""
+    changed = any(getattr(args, f"rm_{p.name}", None) is not None for p in PARAMETERS)
+    return args.robot_model if not changed else realism.label
+
+
+def realism_record(realism: Realism, name: str | None = None) -> dict[str, object]:
+    """The model as JSON values: its name (default :attr:`Realism.label`) and every parameter
+    (None for inf / none)."""
+    out: dict[str, object] = {"name": realism.label if name is None else name}
     for name, value in realism.to_dict().items():
         out[name] = None if isinstance(value, float) and math.isinf(value) else value
     return out
@@ -355,7 +363,7 @@ def run(args: argparse.Namespace) -> int:
     )
     metrics = result.run.row(0)
     if args.plot is not None:
-        model_text = "" if realism.is_ideal else f", model {realism.label}"
+        model_text = "" if realism.is_ideal else f", model {model_name(args, realism)}"
         title = (
             f"{controller.name} on {path.name} (robot {platform.name}{model_text}, "
             f"d_T {settings.tolerance:g} mm)"
@@ -385,7 +393,7 @@ def run(args: argparse.Namespace) -> int:
         params = ", ".join(
             f"{k} {_format_value(v)}" for k, v in realism_record(realism).items() if k != "name"
         )
-        lines.append(f"robot model {realism.label}: {params}")
+        lines.append(f"robot model {model_name(args, realism)}: {params}")
     if start is not None:
         lines.append(
             f"start pose x {start.x[0]:g} mm, y {start.y[0]:g} mm, heading {start.heading[0]:g} rad"
@@ -459,7 +467,7 @@ def _json_record(
         "robot": args.robot.name,
     }
     record["robot"] = {"name": args.robot.name, **dataclasses.asdict(args.robot.robot)}
-    record["robot_model"] = realism_record(realism)
+    record["robot_model"] = realism_record(realism, model_name(args, realism))
     record["kernel"] = {
         "engine": result.engine,
         "compile_seconds": result.compile_seconds,
