@@ -49,7 +49,10 @@ def build(ctx: Context) -> Section:
         command=recorded_command(ctx.inputs.logs_of(runs), ctx.job.sweep_paper),
         missing=missing,
         notes=tuple(notes),
-        verdicts=tuple(f"Table III: {p}" for p in paragraphs[:1]),
+        verdicts=tuple(
+            f"Table III, the paper's conclusion (new < standard in eq. 12 and 13): {n}"
+            for n in notes[:1]
+        ),
     )
 
 
