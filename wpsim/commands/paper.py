@@ -20,6 +20,7 @@ import polars as pl
 from wpsim import configfile, defaults, ordered
 from wpsim.commands import _common
 from wpsim.configfile import Key, switch
+from wpsim.options import PROGRESS, ROBOT
 from wpsim.paper import (
     CONTROLLERS,
     METRICS,
@@ -27,7 +28,8 @@ from wpsim.paper import (
     Reproduction,
     reproduce_table3,
 )
-from wpsim.textformat import text_table
+from wpsim.robot import label
+from wpsim.textformat import plural, text_table
 
 #: Time steps run by default, s.
 DEFAULT_DTS: tuple[float, ...] = (0.01, 0.005)
@@ -69,9 +71,11 @@ FLAGS: tuple[Key, ...] = (
         metavar="N",
         name="perturbations",
     ),
+    ROBOT,
     switch("json", "print one JSON object", exclusive="to"),
     switch("markdown", "print Markdown", exclusive="to"),
     switch("check", "exit with status 1 if the paper's conclusion does not hold on the means"),
+    PROGRESS,
 )
 
 
@@ -84,8 +88,13 @@ def run(args: argparse.Namespace) -> int:
         raise _common.UsageError(f"--perturbations must be >= 0, got {args.perturbations}")
     settings = _common.settings_from_args(args, dt=args.dt[0])
     began = time.perf_counter()
+    _common.warn_default_gains(args, args.robot, CONTROLLERS)
     rep = reproduce_table3(
-        settings=settings, dts=args.dt, perturbations=args.perturbations, leg=args.leg
+        settings=settings,
+        dts=args.dt,
+        perturbations=args.perturbations,
+        leg=args.leg,
+        robot=args.robot.robot,
     )
     elapsed = time.perf_counter() - began
     if args.json:
@@ -128,15 +137,17 @@ def _settings_lines(rep: Reproduction) -> list[str]:
         offsets = ", ".join(f"{o:+.0e}" for o in rep.offsets[1:])
         starts = (
             f"on waypoint 0 facing waypoint 1, and that heading offset by {offsets} rad "
-            f"({n_off} perturbations)"
+            f"({plural(n_off, 'perturbation')})"
         )
     else:
         starts = "on waypoint 0 facing waypoint 1 (no perturbations)"
     r = rep.robot
+    name = label(r)
+    which = "paper preset (Table II" if name == "paper" else f"{name} ("
     return [
-        f"robot: paper preset (Table II: w_T {r.wheel_track:g} mm, d_w {r.wheel_diameter:g} mm, "
+        f"robot: {which}: w_T {r.wheel_track:g} mm, d_w {r.wheel_diameter:g} mm, "
         f"v_r {r.v_ref:g} mm/s, v in [{r.v_min:g}, {r.v_max:g}] mm/s, |omega| <= "
-        f"{r.omega_max:g} rad/s; wheel limit {r.wheel_speed_max:g} rad/s)",
+        f"{r.omega_max:g} rad/s; wheel limit {r.wheel_speed_max:.4g} rad/s)",
         f"gains (the paper's point A): {gains}",
         f"dt: {', '.join(f'{d:g}' for d in rep.dts)} s; tolerance d_T: {s.tolerance:g} mm; "
         f"turn legs: {rep.leg:g} mm; integrator: {s.integrator}",

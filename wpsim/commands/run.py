@@ -41,6 +41,7 @@ import sys
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+import polars as pl
 
 from wpsim import configfile, defaults, paths
 from wpsim._types import F64
@@ -49,10 +50,11 @@ from wpsim.configfile import Key, switch
 from wpsim.controllers import BUILTIN, Controller, get
 from wpsim.errors import Pose
 from wpsim.metrics import METRIC_COLUMNS
-from wpsim.options import CORRIDOR, ROBOT, SPEC_KEYS, in_group
+from wpsim.options import CORRIDOR, PROGRESS, ROBOT, SPEC_KEYS, in_group
 from wpsim.paths import Polyline
 from wpsim.realism import PARAMETERS, PRESETS, Parameter, Realism, model, parse_value
-from wpsim.robot import PRESETS as ROBOTS
+from wpsim.robot import PARAMETERS as ROBOT_PARAMETERS
+from wpsim.robot import Platform, check_step, describe
 from wpsim.sim import SimResult, SimSettings, simulate
 from wpsim.sweep import random_spec
 from wpsim.textformat import text_table
@@ -69,6 +71,18 @@ SCENARIOS: tuple[str, ...] = ("turn", "complex", "random")
 DEFAULT_TURN_DEG = 135.0
 #: The noise seed's flag (not a parameter of the model's physics, so not in PARAMETERS).
 NOISE_SEED = Parameter("noise_seed", "", "seed of the run's noise (with the run's id), >= 0")
+
+
+def _plot_file(value: object) -> str:
+    """``--plot``'s file: a name ending in .png or .svg, in a directory that exists."""
+    text = configfile.text(value)
+    if os.path.splitext(text)[1].lower() not in (".png", ".svg"):
+        raise ValueError(f"expected a file name ending in .png or .svg, got {text!r}")
+    folder = os.path.dirname(text)
+    if folder and not os.path.isdir(folder):
+        raise ValueError(f"the directory {folder!r} of {text!r} does not exist")
+    return text
+
 
 _PATH = "path (one of --scenario, --waypoints)"
 _MODEL = (
@@ -88,11 +102,18 @@ FLAGS: tuple[Key, ...] = (
         exclusive="path",
     ),
     Key(
-        "CSV file with the header 'x,y', one waypoint per line, mm",
+        "CSV file of waypoints, one per line, under a header naming the columns x and y "
+        "(in mm; or with their unit, x_m,y_m; other columns, such as a heading, are ignored)",
         name="waypoints",
         metavar="FILE",
         group=_PATH,
         exclusive="path",
+    ),
+    Key(
+        "waypoints file: the unit of its numbers when its header does not say (default mm)",
+        choices=tuple(paths.UNITS),
+        name="units",
+        group=_PATH,
     ),
     Key(
         f"turn scenario: turn angle, degrees in [0, 180) (default {DEFAULT_TURN_DEG:g})",
@@ -169,6 +190,19 @@ FLAGS: tuple[Key, ...] = (
         f"(default {CORRIDOR.default:g})",
     ),
     switch("json", "print one JSON object instead of a table"),
+    Key(
+        "draw the run into FILE (.png or .svg): the path, the waypoints and the robot's "
+        "trajectory (true and, under a robot model with an estimator, estimated), and the "
+        "cross-track error and omega over time",
+        _plot_file,
+        name="plot",
+        metavar="FILE.png|FILE.svg",
+    ),
+    dataclasses.replace(
+        PROGRESS,
+        help="say on stderr when a controller's law is compiled for the first time (default: "
+        "only on a terminal)",
+    ),
 )
 
 
@@ -177,10 +211,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def realism_from_args(args: argparse.Namespace, dt: float) -> Realism:
-    """The :class:`Realism` of the robot-model flags (``--robot-model`` and one per parameter),
-    checked against the
+    """The :class:`Realism` of the robot-model flags (``--robot-model`` and one per parameter,
+    over the realistic model of ``--robot`` for a model other than ideal), checked against the
     time step ``dt`` (s). Raises UsageError (one line) for a bad combination."""
-    overrides = {
+    platform: Platform = args.robot
+    overrides = dict(platform.realistic) if args.robot_model != "ideal" else {}
+    overrides |= {
         p.name: getattr(args, f"rm_{p.name}")
         for p in (*PARAMETERS, NOISE_SEED)
         if getattr(args, f"rm_{p.name}", None) is not None
@@ -193,9 +229,17 @@ def realism_from_args(args: argparse.Namespace, dt: float) -> Realism:
     return realism
 
 
-def realism_record(realism: Realism) -> dict[str, object]:
-    """The model as JSON values: its name and every parameter (None for inf / none)."""
-    out: dict[str, object] = {"name": realism.label}
+def model_name(args: argparse.Namespace, realism: Realism) -> str:
+    """The robot model's name: the preset's (``--robot-model``; for a model other than ideal,
+    the one of ``--robot``'s platform) when no parameter flag changed it, else ``custom``."""
+    changed = any(getattr(args, f"rm_{p.name}", None) is not None for p in PARAMETERS)
+    return args.robot_model if not changed else realism.label
+
+
+def realism_record(realism: Realism, name: str | None = None) -> dict[str, object]:
+    """The model as JSON values: its name (default :attr:`Realism.label`) and every parameter
+    (None for inf / none)."""
+    out: dict[str, object] = {"name": realism.label if name is None else name}
     for name, value in realism.to_dict().items():
         out[name] = None if isinstance(value, float) and math.isinf(value) else value
     return out
@@ -213,13 +257,18 @@ def path_from_args(args: argparse.Namespace) -> Polyline:
         configfile.check_applies(args, _TURN_FLAGS, "--scenario turn", chosen)
     if chosen != "--scenario random":
         configfile.check_applies(args, _RANDOM_FLAGS, "--scenario random", chosen)
-    if args.waypoints is not None:
+    if args.waypoints is None:
+        configfile.check_applies(args, ("units",), "--waypoints", chosen)
+    else:
         file = args.waypoints
         if not os.path.exists(file):
             raise _common.UsageError(f"--waypoints: file {file!r} does not exist")
         if os.path.isdir(file):
             raise _common.UsageError(f"--waypoints: {file!r} is a directory, expected a CSV file")
-        return paths.read_waypoints_csv(file)
+        read = paths.read_waypoints(file, args.units)
+        for note in read.notes():
+            _common.note(args, note)
+        return read.polyline
     if scenario == "turn":
         turn_deg = DEFAULT_TURN_DEG if args.turn_deg is None else args.turn_deg
         leg = defaults.TURN_LEG if args.leg is None else args.leg
@@ -285,9 +334,17 @@ def run(args: argparse.Namespace) -> int:
     controller = get(args.controller)
     gains = parse_gains(args.gains, controller)
     settings = dataclasses.replace(_common.settings_from_args(args), corridor=args.corridor)
-    robot = ROBOTS[args.robot]
+    platform: Platform = args.robot
+    robot = platform.robot
     start = start_from_args(args)
     realism = realism_from_args(args, settings.dt)
+    try:
+        paths.check_reachable(path, settings.tolerance)
+        check_step(robot, settings.dt, settings.tolerance, realism.control_period)
+    except ValueError as exc:
+        raise _common.UsageError(str(exc)) from None
+    if args.gains is None:
+        _common.warn_default_gains(args, platform, (controller.name,))
     if not realism.is_ideal and _compiled_law(controller) is None:
         raise _common.UsageError(
             f"--robot-model {realism.label}: controller {controller.name!r} has no compiled law "
@@ -302,8 +359,16 @@ def run(args: argparse.Namespace) -> int:
         settings=settings,
         start=start,
         robot_model=realism,
+        trace=args.plot is not None,
     )
     metrics = result.run.row(0)
+    if args.plot is not None:
+        model_text = "" if realism.is_ideal else f", model {model_name(args, realism)}"
+        title = (
+            f"{controller.name} on {path.name} (robot {platform.name}{model_text}, "
+            f"d_T {settings.tolerance:g} mm)"
+        )
+        _plot(args.plot, result, path, controller.name, settings.tolerance, title)
     t_max, t_max_rule = _t_max(settings.t_max, path.length, robot.v_ref)
     gain_map = dict(zip(result.gain_names, (float(g) for g in gains), strict=True))
 
@@ -318,20 +383,28 @@ def run(args: argparse.Namespace) -> int:
     lines = [
         f"controller {result.controller} ({gains_txt}) on {path.name}: "
         f"{path.n_waypoints} waypoints, {path.length:.6g} mm",
-        f"robot {args.robot}; dt {settings.dt:g} s; tolerance d_T {settings.tolerance:g} mm; "
+        f"robot {platform.name}; dt {settings.dt:g} s; tolerance d_T {settings.tolerance:g} mm; "
         f"t_max {t_max:.6g} s ({t_max_rule}); integrator {settings.integrator}; "
         f"corridor +-{settings.corridor:g} mm",
     ]
+    if not platform.is_paper:
+        lines.append(f"robot {platform.name}: {describe(robot)}")
     if not realism.is_ideal:
         params = ", ".join(
             f"{k} {_format_value(v)}" for k, v in realism_record(realism).items() if k != "name"
         )
-        lines.append(f"robot model {realism.label}: {params}")
+        lines.append(f"robot model {model_name(args, realism)}: {params}")
     if start is not None:
         lines.append(
             f"start pose x {start.x[0]:g} mm, y {start.y[0]:g} mm, heading {start.heading[0]:g} rad"
         )
     rows = [[name, _format_value(metrics[name]), METRIC_COLUMNS[name][1]] for name in metrics]
+    for row in rows:  # waypoint 0 is where the robot starts: "2 of 2", not "2" of 3 waypoints
+        if row[0] == "waypoints_reached":
+            row[1:] = [
+                f"{metrics['waypoints_reached']} of {path.n_waypoints - 1}",
+                "waypoints after the start (waypoint 0 is where the robot starts)",
+            ]
     table = text_table(["metric", "value", "unit"], rows, align="lrl")
     outcome = (
         f"arrived after {metrics['time_to_goal']:.6g} s"
@@ -340,6 +413,28 @@ def run(args: argparse.Namespace) -> int:
     )
     sys.stdout.write("\n".join([*lines, "", table, "", outcome]) + "\n")
     return 0
+
+
+def _plot(
+    file: str, result: SimResult, path: Polyline, name: str, tolerance: float, title: str
+) -> None:
+    """Draw the one run of ``result`` (its trace) into ``file`` (:func:`~wpsim.report.figures.
+    one_run`)."""
+    from wpsim.report import figures
+
+    assert result.trace is not None
+    trace = result.trace.to_polars().filter(pl.col("robot") == 0).sort("step")
+    fig, axes = figures.new_mosaic([["path", "cross_track"], ["path", "omega"]])
+    with figures.literal_text():
+        figures.one_run(
+            axes,
+            path.waypoints,
+            trace,
+            label=name,
+            tolerance=tolerance,
+            title=title,
+        )
+    figures.save_as(fig, file)
 
 
 def _json_record(
@@ -369,9 +464,10 @@ def _json_record(
         "t_max_rule": t_max_rule,
         "integrator": settings.integrator,
         "corridor": settings.corridor,
-        "robot": args.robot,
+        "robot": args.robot.name,
     }
-    record["robot_model"] = realism_record(realism)
+    record["robot"] = {"name": args.robot.name, **dataclasses.asdict(args.robot.robot)}
+    record["robot_model"] = realism_record(realism, model_name(args, realism))
     record["kernel"] = {
         "engine": result.engine,
         "compile_seconds": result.compile_seconds,
@@ -387,6 +483,7 @@ def _json_record(
             "settings.corridor": "mm",
             "kernel.compile_seconds": "s",
         }
+        | {f"robot.{p.name}": p.unit for p in ROBOT_PARAMETERS}
         | {f"robot_model.{p.name}": p.unit for p in PARAMETERS if p.unit}
     )
     return record

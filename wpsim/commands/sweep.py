@@ -17,7 +17,6 @@ renamed when complete) and the cost estimate (``--allow-large``): docs/logs.md; 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import shlex
 import sys
@@ -27,6 +26,7 @@ from wpsim.commands import _common
 from wpsim.configfile import Key, positional, switch
 from wpsim.options import PROGRESS, in_group
 from wpsim.progress import Progress
+from wpsim.robot import parse_robot
 from wpsim.sweep import SweepConfig, SweepKeys, run_sweep
 
 HELP = "simulate many runs and log them all to one MCAP file"
@@ -53,7 +53,12 @@ _FLAGS_ONLY = {
         ),
     ),
     "zstd_level": (
-        switch("force", "overwrite <out>.partial left by an interrupted sweep", group="output"),
+        switch(
+            "force",
+            "overwrite an existing log <out> (default: refuse), and <out>.partial left by an "
+            "interrupted sweep",
+            group="output",
+        ),
         *in_group((PROGRESS,), "output"),
     ),
 }
@@ -82,33 +87,12 @@ def load_config(file: str | None, argv: list[str] | None = None) -> SweepConfig:
     return config_from_args(parser.parse_args([*([file] if file else []), *(argv or [])]))
 
 
-def _format(value: object) -> str:
-    return f"{value:g}" if isinstance(value, float) else str(value)
-
-
 def _command_line(args: argparse.Namespace) -> str:
     """An equivalent ``wpsim sweep`` command for what was given on the command line."""
     words = ["wpsim", "sweep"]
     if args.config is not None:
         words.append(args.config)
-    given = SweepKeys.from_args(args)
-    for f in dataclasses.fields(SweepKeys):
-        key, value = f.name.replace("_", "-"), getattr(given, f.name)
-        if value is None:
-            continue
-        if isinstance(value, bool):
-            words.append(f"--{key}" if value else f"--no-{key}")
-        elif key == "realism":
-            words += [f"--{key}", ",".join(f"{k.replace('_', '-')}={v}" for k, v in value)]
-        elif key == "gains":
-            for name, g in value:
-                words += ["--gains", f"{name}=" + ",".join(f"{v:g}" for v in g)]
-        elif isinstance(value, range) and len(value) > 2:
-            words += [f"--{key}", f"{value.start}:{value.stop}"]
-        elif isinstance(value, range | tuple):
-            words += [f"--{key}", ",".join(_format(v) for v in value)]
-        else:
-            words += [f"--{key}", _format(value)]
+    words += SweepKeys.from_args(args).to_argv()
     if args.force:
         words.append("--force")
     return shlex.join(words)
@@ -116,11 +100,25 @@ def _command_line(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    at_defaults = [
+        c for c in config.controllers if any(g == "default" for g, _ in config.gain_sets(c))
+    ]
+    _common.warn_default_gains(args, parse_robot(config.robot), at_defaults)
+    out = config.output
+    _common.refuse_overwrite([out], bool(args.force))
+    config.check_cost()  # a refusal before any note (run_sweep checks it again, for scripts)
+    if not out.endswith(".mcap") and config.engine.automatic:
+        _common.note(
+            args,
+            f"--out {out} does not end in .mcap, so the sweep writes a shard directory {out}/ "
+            "(one MCAP shard per task and a manifest.json; wpsim aggregate and wpsim report read "
+            f"it as one sweep); give --out {out}.mcap for one file",
+        )
     progress = Progress(0, enabled=args.progress, label=f"sweep {config.name}")
     try:
         result = run_sweep(
             config,
-            config.output,
+            out,
             metadata={"command_line": _command_line(args), "argv": shlex.join(sys.argv)},
             progress=progress,
             overwrite_partial=bool(args.force),

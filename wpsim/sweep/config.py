@@ -31,12 +31,13 @@ from wpsim.configfile import option
 from wpsim.controllers import compiled_law
 from wpsim.logs.mcapio import ZSTD_LEVEL
 from wpsim.logs.schemas import trace_mode
-from wpsim.options import CORRIDOR, RANDOM_SPECS, SETTINGS, SPEC_KEYS, T_MAX, in_group
+from wpsim.options import CORRIDOR, RANDOM_SPECS, ROBOT, SETTINGS, SPEC_KEYS, T_MAX, in_group
 from wpsim.paths import RandomPolylineSpec
 from wpsim.realism import PRESETS as REALISM_PRESETS
-from wpsim.robot import PRESETS
+from wpsim.robot import PAPER, Robot, check_step, check_usable, parse_robot
 from wpsim.sim import INTEGRATORS
 from wpsim.sweep.keys import (
+    SEEDS_SYNTAX,
     Seeds,
     TunedGains,
     canonical_seeds,
@@ -49,6 +50,8 @@ from wpsim.sweep.keys import (
     random_spec,
     read_tuned,
     realism_written,
+    robot_realism,
+    robot_written,
     seeds_written,
 )
 from wpsim.sweep.plan import TURN, SweepPlan, turn_deg
@@ -153,7 +156,8 @@ class SweepConfig(SweepPlan):
     )
     waypoints: tuple[str, ...] = option(
         (),
-        "CSV files (header x,y; mm), one more scenario each",
+        "CSV files of waypoints (header x,y in mm, or x_m,y_m in metres; other columns are "
+        "ignored), one more scenario each",
         parse=configfile.names,
         metavar="FILE[,FILE...]",
         group=_RUNS,
@@ -190,7 +194,7 @@ class SweepConfig(SweepPlan):
     )
     seeds: Seeds = option(
         (),
-        "seeds of the random scenario, one polyline each",
+        f"seeds of the random scenario, one polyline each: {SEEDS_SYNTAX} (0:100 is seeds 0 to 99)",
         parse=parse_seeds,
         write=seeds_written,
         metavar="START:STOP|S1,S2,...",
@@ -242,10 +246,13 @@ class SweepConfig(SweepPlan):
         group=SETTINGS,
     )
     corridor: float = option(CORRIDOR.default, like=CORRIDOR, group=SETTINGS)
-    robot: str = option(
-        "paper", "robot parameters (default paper: Table II)", choices=sorted(PRESETS),
+    robot: Robot = option(
+        PAPER,
+        like=ROBOT,
         group=SETTINGS,
-    )  # fmt: skip
+        build=lambda v: parse_robot(v).robot,
+        write=robot_written,
+    )
     robot_models: tuple[str, ...] = option(
         ("ideal",),
         "robot models, a sweep axis: ideal (the paper's), realistic (an e-puck-like robot: "
@@ -305,8 +312,9 @@ class SweepConfig(SweepPlan):
             raise ValueError(
                 f"heading-offsets must be finite numbers (rad): {self.heading_offsets}"
             )
-        if self.robot not in PRESETS:
-            raise ValueError(f"robot: unknown preset {self.robot!r}; choose {', '.join(PRESETS)}")
+        if not isinstance(self.robot, Robot):
+            raise ValueError(f"robot must be a wpsim.robot.Robot, got {self.robot!r}")
+        check_usable(self.robot)
         if not isinstance(self.batch_size, int) or self.batch_size < 1:
             raise ValueError(f"batch-size must be an integer >= 1, got {self.batch_size!r}")
         if not (math.isfinite(self.pose_rate) and self.pose_rate >= 0):
@@ -327,9 +335,19 @@ class SweepConfig(SweepPlan):
             for tol in self.tolerances:
                 self.settings(d, tol)  # checks tolerance, t_max, integrator
         self._check_models()
+        for d in self.dts:
+            for tol in self.tolerances:
+                for m in self.models():
+                    try:
+                        check_step(self.robot, d, tol, m.control_period)
+                    except ValueError as exc:
+                        raise ValueError(f"dt: {exc}") from None
         for file in self.waypoints:
             if not os.path.isfile(file):
                 raise ValueError(f"waypoints: file {file!r} does not exist")
+            poly = paths.read_waypoints_csv(file)
+            for tol in self.tolerances:
+                paths.check_reachable(poly, tol)
 
     def _check_paths(self) -> None:
         if not self.scenarios and not self.waypoints:
@@ -464,7 +482,11 @@ class SweepConfig(SweepPlan):
                 )
         spec, spec_name = random_spec(keys.spec, *ranges)
         name = default_name if keys.name is None else keys.name
-        return cls(**configfile.built(cls, keys, spec=spec, spec_name=spec_name, name=name))
+        given = dict(spec=spec, spec_name=spec_name, name=name)
+        platform = parse_robot(keys.value("robot"))
+        if any(m != "ideal" for m in keys.value("robot_models")):
+            given["realism"] = robot_realism(platform, keys.value("realism"))
+        return cls(**configfile.built(cls, keys, **given))
 
     def to_options(self, *, record: bool = False) -> dict[str, object]:
         """The configuration under the names of the keys (and flags), None left out; with
@@ -541,3 +563,50 @@ class SweepKeys(configfile.keys_of(SweepConfig, "SweepKeys")):  # type: ignore[m
     def config(self, *, default_name: str = "sweep") -> SweepConfig:
         """The :class:`SweepConfig` of these keys (:meth:`SweepConfig.from_keys`)."""
         return SweepConfig.from_keys(self, default_name=default_name)
+
+    def to_argv(self) -> list[str]:
+        """The flags of ``wpsim sweep`` that give these keys (those given), so that a sweep
+        file's keys (or a log's recorded configuration) become a command that runs from any
+        directory. Nothing is read (``tuned`` files stay names)."""
+        words: list[str] = []
+        for k in self.flags():
+            value = getattr(self, k.dest)
+            if value is None:
+                continue
+            flag = f"--{k.name}"
+            if isinstance(value, bool):
+                words += [flag] if value else []
+            elif k.name == "realism":
+                words += [flag, ",".join(f"{n.replace('_', '-')}={_word(v)}" for n, v in value)]
+            elif k.name == "gains":
+                for name, g in value:
+                    words += [flag, f"{name}=" + ",".join(_word(v) for v in g)]
+            elif k.name == "robot":
+                words += [flag, _robot_word(parse_robot(value))]
+            elif isinstance(value, range) and len(value) > 2:
+                words += [flag, f"{value.start}:{value.stop}"]
+            elif isinstance(value, range | tuple | list):
+                words += [flag, ",".join(_word(v) for v in value)]
+            else:
+                words += [flag, _word(value)]
+        return words
+
+
+def _word(value: object) -> str:
+    """A value as a flag's text: floats exactly (``repr``: 1e-12, 0.03), the rest as text."""
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def _robot_word(platform: object) -> str:
+    """``--robot``'s text for a platform: as it was given, else its preset's name, else the
+    paper preset with every parameter set (``paper,wheel-track=160,...``)."""
+    from wpsim.robot import PARAMETERS, label
+
+    spec = getattr(platform, "spec", "")
+    if spec:
+        return spec
+    robot = platform.robot  # type: ignore[attr-defined]
+    name = label(robot)
+    if name != "custom":
+        return name
+    return "paper," + ",".join(f"{p.key}={_word(getattr(robot, p.name))}" for p in PARAMETERS)
