@@ -629,19 +629,27 @@ def test_bad_engine_options() -> None:
 
 @pytest.mark.slow
 def test_a_second_process_loads_the_compiled_kernel_from_the_cache(tmp_path: object) -> None:
-    """The kernel of a law is compiled once; a second process (a second ``wpsim run``) loads it
-    from the on-disk cache instead of compiling it again."""
+    """A law's kernel is compiled once; a second process (a second ``wpsim run``) loads it from
+    the on-disk cache instead of compiling it again, and gets the same numbers. The law is a
+    module of this test's own (a copy of eq. 8 in ``tmp_path``), so its kernel is new to the
+    cache; the lane stages it links come from the cache either way."""
     import json
     import os
     import subprocess
     import sys
+    from pathlib import Path
 
+    import wpsim.controllers.kanayama as kanayama
+
+    module = Path(str(tmp_path)) / "eq8_copy_for_the_cache_test.py"
+    module.write_text(Path(kanayama.__file__).read_text())
     code = (
         "import json; from wpsim import sim, paths, controllers; "
-        "r = sim.simulate(paths.turn(90.0), controllers.get('new')); "
+        "r = sim.simulate(paths.turn(90.0), "
+        "controllers.get('eq8_copy_for_the_cache_test:CrossTrack')); "
         "print(json.dumps([r.compile_seconds, r.compiled_from_cache, r.run.row(0)]))"
     )
-    env = {**os.environ, "WPSIM_KERNEL_CACHE": str(tmp_path)}
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     runs = [
         json.loads(
             subprocess.run(
@@ -651,10 +659,11 @@ def test_a_second_process_loads_the_compiled_kernel_from_the_cache(tmp_path: obj
         for _ in range(2)
     ]
     (_, cold_cached, cold_row), (_, warm_cached, warm_row) = runs
-    # how much cheaper loading is than compiling: bench/bench_sim.py::bench_compile
+    # how much cheaper loading is than compiling: bench/bench_compile.py
     assert not cold_cached
     assert warm_cached
     assert cold_row == warm_row
+    assert cold_row == simulate(turn(90.0), CrossTrack()).run.row(0)
 
 
 class _Crash(Exception):
