@@ -75,7 +75,7 @@ def _results(value: object) -> object:
 
 def _tune(out: Path, *more: str, one_core: bool = False) -> dict[str, object]:
     _wpsim(*TUNE, "--out", str(out), *more, cwd=out.parent, one_core=one_core)
-    raw = json.loads((out / "tune-new-seed0.json").read_text())
+    raw = json.loads((out / "tune-new-smpso-seed0.json").read_text())
     assert "timings_s" in raw  # there, and left out of the comparison
     return _results(raw)  # type: ignore[return-value]
 

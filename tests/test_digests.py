@@ -136,8 +136,8 @@ def test_job_files_name_every_result_of_the_main_job() -> None:
     assert len(files) == len(set(files))
     assert job.report is not None
     assert set(job.report.inputs) <= set(files)
-    assert "data/runs/peers/tune-new-seed0.json" in files  # named by the random sweep's --tuned
-    assert "data/runs/tune-new-seed0.json" not in files  # the same tuning as its .mcap log
+    assert "data/runs/peers/tune-new-smpso-seed0.json" in files  # named by the random sweep's --tuned
+    assert "data/runs/tune-new-smpso-seed0.json" not in files  # the same tuning as its .mcap log
     assert digests.job_file(job) == digests.DEFAULT_FILE  # beside the steps' logs directory
 
 
@@ -182,8 +182,8 @@ def test_reproduce_writes_a_digest_per_result_table(small_job: Path) -> None:
     found, about = digests.read(str(small_job / digests.DEFAULT_FILE))
     assert set(found) == {
         *(f"data/runs/paper.mcap: {t}" for t in ("runs", "scenarios", "turns", "table3")),
-        "data/runs/tune-new-seed0.json: front",
-        "data/runs/tune-new-seed0.json: A",
+        "data/runs/tune-new-smpso-seed0.json: front",
+        "data/runs/tune-new-smpso-seed0.json: A",
     }
     assert about["wpsim"]
     text = (small_job / digests.DEFAULT_FILE).read_text()

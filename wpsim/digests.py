@@ -222,7 +222,7 @@ def job_files(job: MainJob) -> list[str]:
     """The main job's result files, each once: the report's inputs, then in file order every
     file a step names with ``--out`` or ``--tuned``, and the summary each tuning step writes
     (``<--out>/tune-<controller>-seed<seed>.json``)."""
-    from wpsim.tune.config import DEFAULT_OUT
+    from wpsim.tune.config import DEFAULT_OUT, TUNING_PRESETS
     from wpsim.tune.run import default_stem
 
     out = list(job.report.inputs if job.report is not None else ())
@@ -241,7 +241,10 @@ def job_files(job: MainJob) -> list[str]:
             controller = step.option("--controller") or "new"
             seed = int(step.option("--seed") or 0)
             where = step.option("--out") or DEFAULT_OUT
-            add(os.path.join(where, default_stem(controller, seed) + ".json"))
+            algorithm = step.option("--algorithm") or str(
+                TUNING_PRESETS[step.option("--preset") or "default"]["algorithm"]
+            )
+            add(os.path.join(where, default_stem(controller, seed, algorithm) + ".json"))
     return out
 
 
