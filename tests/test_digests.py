@@ -136,7 +136,7 @@ def test_job_files_name_every_result_of_the_main_job() -> None:
     assert len(files) == len(set(files))
     assert job.report is not None
     assert set(job.report.inputs) <= set(files)
-    assert "data/runs/peers/tune-new-smpso-seed0.json" in files  # named by the random sweep's --tuned
+    assert "data/runs/peers/tune-new-smpso-seed0.json" in files  # the random sweep's --tuned
     assert "data/runs/tune-new-smpso-seed0.json" not in files  # the same tuning as its .mcap log
     assert digests.job_file(job) == digests.DEFAULT_FILE  # beside the steps' logs directory
 
