@@ -618,6 +618,126 @@ def scenario_table(runs: pl.DataFrame, *, safety: bool = False) -> pl.DataFrame:
     return _finish(grouped, columns, keys)
 
 
+#: The per-run columns of :func:`trace_metrics`.
+TRACE_METRICS: tuple[str, ...] = (
+    "distance_travelled",
+    "distance_cross_track",
+    "omega_saturation",
+    "trace_samples",
+)
+
+
+def trace_metrics(runs: pl.DataFrame, trace: pl.LazyFrame) -> pl.DataFrame:
+    """Per complete run of ``runs`` (``run``, and ``source`` if ``runs`` has it), from the
+    trace ``trace`` of its log (:meth:`wpsim.logs.Log.trace`; every logged sample, so a log
+    traced every K-th step gives these over those samples):
+
+    - ``distance_travelled``: Σ_i |p_{i+1} − p_i| over consecutive samples, mm;
+    - ``distance_cross_track``: the cross-track error weighted by distance travelled,
+      Σ_i ½ (|T_i| + |T_{i+1}|) |p_{i+1} − p_i| / ``distance_travelled``, mm (T of eq. 9; the
+      trapezoid rule for ∫|T| ds / ∫ds along the robot's path; null for a robot that did not
+      move). Eq. 12 is a time average: a robot that slows down or turns in place where T is
+      small lowers it; this one counts each mm driven once, however slowly;
+    - ``omega_saturation``: the share of samples at which the law's ω (``omega_cmd``, before
+      the limits) is at or beyond ω_max (the run's ``omega_max``), a fraction: the soft limit
+      clips ω there; a law that chatters (ω flipping between ±ω_max) has it near 1;
+    - ``trace_samples``: the samples these are over.
+
+    ``trace`` needs the columns ``run``, ``step``, ``x``, ``y``, ``cross_track`` and
+    ``omega_cmd``. The sums run in step order within a run (numpy, the same bits every time).
+    """
+    keyed = "source" in runs.columns
+    keys = ["source", "run"] if keyed else ["run"]
+    done = runs.filter(pl.col("complete")).select(*keys, "omega_max")
+    rows = (
+        trace.select(*keys, "step", "x", "y", "cross_track", "omega_cmd")
+        .join(done.lazy().select(keys), on=keys, how="semi")
+        .collect(engine=ENGINE)
+        .sort(*keys, "step")
+    )
+    from wpsim.kernel import fmath
+
+    if rows.height == 0:
+        return done.select(keys).with_columns(
+            pl.lit(0.0).alias("distance_travelled"),
+            pl.lit(None, pl.Float64).alias("distance_cross_track"),
+            pl.lit(None, pl.Float64).alias("omega_saturation"),
+            pl.lit(0, pl.Int64).alias("trace_samples"),
+        )
+    change = np.zeros(rows.height, dtype=bool)
+    change[0] = True
+    for k in keys:  # a new run starts where any key changes (rows sorted by the keys)
+        v = rows[k].to_numpy()
+        change[1:] |= v[1:] != v[:-1]
+    ident = np.cumsum(change) - 1
+    first = rows.filter(pl.Series(change)).select(keys)
+    x, y = rows["x"].to_numpy(), rows["y"].to_numpy()
+    t = np.abs(rows["cross_track"].to_numpy())
+    n = int(ident.max()) + 1
+    same = ident[1:] == ident[:-1]
+    ds = np.where(same, fmath.hypot(np.diff(x), np.diff(y)), 0.0)
+    weighted = 0.5 * (t[:-1] + t[1:]) * ds
+    dist = np.bincount(ident[1:], weights=ds, minlength=n)
+    num = np.bincount(ident[1:], weights=weighted, minlength=n)
+    limit = (
+        rows.select(keys)
+        .join(done, on=keys, how="left", maintain_order="left")["omega_max"]
+        .to_numpy()
+    )
+    at_limit = np.abs(rows["omega_cmd"].to_numpy()) >= limit
+    samples = np.bincount(ident, minlength=n)
+    sat = np.bincount(ident, weights=at_limit.astype(np.float64), minlength=n) / samples
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dct = np.where(dist > 0, num / dist, np.nan)
+    measured = first.with_columns(
+        pl.Series("distance_travelled", dist),
+        pl.Series("distance_cross_track", dct).fill_nan(None),
+        pl.Series("omega_saturation", sat),
+        pl.Series("trace_samples", samples.astype(np.int64)),
+    )
+    return done.select(keys).join(measured, on=keys, how="left", maintain_order="left")
+
+
+def run_means(runs: pl.DataFrame, keys: Sequence[str], columns: Sequence[str]) -> pl.DataFrame:
+    """Per group of ``keys`` of ``runs`` (one row per run; the rows of a group reduced in
+    run-id order, :func:`_by_run`), the mean over runs of each per-run value of ``columns``
+    with its 95 % interval as every table here gives it (Student-t over the runs that have a
+    value; on a log scale for a quantity that is never negative whose t-interval would reach
+    below 0; none below :data:`MIN_RUNS_FOR_INTERVAL` runs): ``<c>``, ``<c>_ci_low``,
+    ``<c>_ci_high`` and ``<c>_n`` (runs with a value; nulls and NaNs are skipped). With an
+    ``arrived`` column, also ``n_arrived``, ``arrival_rate`` and its Wilson interval
+    (``arrival_ci_low``, ``arrival_ci_high``). Columns: ``keys``, ``n_runs``, then those;
+    sorted by ``keys``. Units are the columns'."""
+    keys = list(keys)
+    values = [pl.col(c).fill_nan(None).alias(c) for c in columns]
+    lf = _by_run(runs.lazy().with_columns(values))
+    has_arrived = "arrived" in runs.columns
+    grouped = (
+        lf.group_by(keys, maintain_order=True)
+        .agg(
+            pl.len().cast(pl.UInt32).alias("n_runs"),
+            *(pl.col(c).count().cast(pl.UInt32).alias(f"{c}_n") for c in columns),
+            *(e for c in columns for e in _mean_sd(c, c)),
+            *([pl.col("arrived").sum().cast(pl.UInt32).alias("n_arrived")] if has_arrived else []),
+        )
+        .collect(engine=ENGINE)
+    )
+    out = grouped.lazy()
+    if has_arrived:
+        out = out.with_columns(_arrival_columns())
+    for c in columns:
+        n = f"{c}_n"
+        table = _t_table(grouped[n].to_list()).rename({"_n": n, "_t": "_t_" + n}).lazy()
+        out = _with_t_interval(
+            out.join(table.with_columns(pl.col(n).cast(pl.UInt32)), on=n, how="left"), c, n
+        ).drop("_t_" + n)
+    parts = ("", "_ci_low", "_ci_high", "_n")
+    order = [*keys, "n_runs", *(f"{c}{s}" for c in columns for s in parts)]
+    if has_arrived:
+        order += list(_ARRIVAL)
+    return out.select(order).collect(engine=ENGINE).sort(keys)
+
+
 # --------------------------------------------------------------------------- output
 
 
