@@ -20,6 +20,7 @@ class Table:
         align: one letter per column, ``l`` or ``r`` (missing ones are ``l``).
         caption: what the table shows and how it was made.
         key: a stable identifier (the HTML element id, the tests' handle).
+        title: a heading of its own, above it (for a section of several tables).
     """
 
     header: tuple[str, ...]
@@ -27,6 +28,7 @@ class Table:
     align: str = ""
     caption: str = ""
     key: str = ""
+    title: str = ""
 
     def __post_init__(self) -> None:
         for i, row in enumerate(self.rows):

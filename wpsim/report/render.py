@@ -28,6 +28,7 @@ body { font: 15px/1.5 -apple-system, "Segoe UI", "DejaVu Sans", Helvetica, Arial
   color: #1f2328; max-width: 1040px; margin: 0 auto; padding: 24px 28px 64px; }
 h1 { font-size: 1.7em; border-bottom: 1px solid #d0d7de; padding-bottom: .3em; }
 h2 { font-size: 1.3em; margin-top: 2em; border-bottom: 1px solid #d0d7de; padding-bottom: .2em; }
+h3 { font-size: 1.05em; margin: 1.6em 0 .3em; }
 table { border-collapse: collapse; margin: 12px 0; font-size: 13px; }
 th, td { border: 1px solid #d0d7de; padding: 4px 9px; }
 th { background: #f6f8fa; }
@@ -107,8 +108,9 @@ def _html_table(t: Table) -> str:
     )
     ident = f' id="{_id("table-" + t.key)}"' if t.key else ""
     caption = f"<caption>{_t(t.caption)}</caption>" if t.caption else ""
+    title = f"<h3>{_e(t.title)}</h3>\n" if t.title else ""
     return (
-        f"<table{ident}>{caption}\n<thead><tr>{head}</tr></thead>\n"
+        f"{title}<table{ident}>{caption}\n<thead><tr>{head}</tr></thead>\n"
         f"<tbody>\n{body}\n</tbody></table>"
     )
 
@@ -248,7 +250,8 @@ def _md_text(text: object) -> str:
 def _md_table(t: Table) -> list[str]:
     align = t.align.ljust(len(t.header), "l")
     rule = "|" + "|".join("---:" if a == "r" else "---" for a in align) + "|"
-    lines = ["| " + " | ".join(md_escape(h) for h in t.header) + " |", rule]
+    lines = [f"### {md_escape(t.title)}", ""] if t.title else []
+    lines += ["| " + " | ".join(md_escape(h) for h in t.header) + " |", rule]
     lines += ["| " + " | ".join(md_escape(c) or " " for c in row) + " |" for row in t.rows]
     if t.caption:
         lines += ["", f"_{_md_text(t.caption)}_"]

@@ -20,7 +20,7 @@ from wpsim.report.model import Reproducibility
 from wpsim.report.text import short_list
 from wpsim.sweep.provenance import git_commit
 
-__all__ = ["LOCK_FILE", "lock_file", "locked", "reproducibility", "versions"]
+__all__ = ["LOCK_FILE", "lock_file", "lock_rows", "locked", "reproducibility", "versions"]
 
 #: The pinned environment, relative to the source tree (``nox -s lock`` writes it).
 LOCK_FILE = "requirements/lock.txt"
@@ -80,7 +80,7 @@ def versions(lock: dict[str, str] | None = None) -> dict[str, str]:
     return out
 
 
-def _lock_rows() -> tuple[tuple[str, str], ...]:
+def lock_rows() -> tuple[tuple[str, str], ...]:
     """(what, value) rows of the lock file: its path and sha256, and whether the environment
     matches it; () without a lock file."""
     path = lock_file()
@@ -125,7 +125,7 @@ def reproducibility(inputs: Inputs, command: str) -> Reproducibility:
     return Reproducibility(
         versions=versions(),
         git_commit=_commit(*git_commit()),
-        lock=_lock_rows(),
+        lock=lock_rows(),
         seeds=_seeds(inputs),
         inputs=tuple(inputs.files),
         command=command,
