@@ -28,7 +28,6 @@ from dataclasses import dataclass
 
 from wpsim import configfile, controllers, defaults, distributed, paths
 from wpsim.configfile import option
-from wpsim.controllers import compiled_law
 from wpsim.logs.mcapio import ZSTD_LEVEL
 from wpsim.logs.schemas import trace_mode
 from wpsim.options import CORRIDOR, RANDOM_SPECS, ROBOT, SETTINGS, SPEC_KEYS, T_MAX, in_group
@@ -394,15 +393,6 @@ class SweepConfig(SweepPlan):
                     m.timing(d)
         except ValueError as exc:
             raise ValueError(f"realism: {exc}") from None
-        for m in models:
-            if m.is_ideal:
-                continue
-            for name in self.controllers:
-                if compiled_law(controllers.get(name)) is None:
-                    raise ValueError(
-                        f"robot-models: {m.label!r} needs controllers with a compiled law; "
-                        f"{name!r} has only a batched command"
-                    )
 
     def _check_controllers(self) -> None:
         if not self.controllers:
