@@ -3,6 +3,11 @@
 Run it from the repository root (the directory that holds ``examples/``)::
 
     wpsim run --controller examples.my_law:LineOfSight --scenario turn --turn-deg 135
+    wpsim evaluate examples.my_law:LineOfSight --out reports/example
+
+The second gives it a scorecard: the benchmark suite (data/suites/v1.toml) beside the six
+built-ins, ranked with 95 % intervals under the ideal and the realistic robot
+(``reports/example/index.html``; docs/evaluate.md).
 
 ``wpsim.controllers.get`` imports ``examples.my_law`` (from ``sys.path``, else from the current
 working directory) and instantiates ``LineOfSight()`` with no arguments.

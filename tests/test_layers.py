@@ -58,8 +58,11 @@ LAYERS: dict[str, int] = {
     "wpsim.mainjob": 2,
     "wpsim.distributed": 2,
     "wpsim.digests": 2,
+    "wpsim.evaluation.suite": 2,
+    "wpsim.evaluation.runs": 2,
     # report
     "wpsim.report": 3,
+    "wpsim.evaluation": 3,
     # command line
     "wpsim.cli": 4,
     "wpsim.commands": 4,

@@ -30,6 +30,7 @@ COMMANDS: tuple[str, ...] = (
     "aggregate",
     "tune",
     "report",
+    "evaluate",
     "reproduce",
 )
 
