@@ -579,15 +579,19 @@ def verdicts(
                     & pl.col("rank").is_not_null()
                 )
                 n = field_.height
-                best = field_.sort("rank").row(0, named=True)
+                best = field_.sort("rank", "controller").row(0, named=True)
+                tied = field_.filter((pl.col("rank") == r["rank"]) & (pl.col("controller") != c))[
+                    "controller"
+                ].to_list()
+                tie = f" (tied with {', '.join(sorted(tied))})" if tied else ""
                 if m is dist:
                     rank12 = mine.filter(pl.col("metric") == eq12.column)["rank"][0]
                     if rank12 == r["rank"]:
                         continue
-                    lead = f"{c}: per distance travelled it ranks {_ordinal(r['rank'])} of {n}"
+                    lead = f"{c}: per distance travelled it ranks {_ordinal(r['rank'])} of {n}{tie}"
                     tail = " (eq. 12 averages over time: slowing down where T is small lowers it)"
                 else:
-                    lead = f"{c} ranks {_ordinal(r['rank'])} of {n} on eq. 12"
+                    lead = f"{c} ranks {_ordinal(r['rank'])} of {n}{tie} on eq. 12"
                     tail = ""
                 against = (
                     "the best"
