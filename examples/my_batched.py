@@ -3,6 +3,10 @@
 Run it from the repository root (the directory that holds ``examples/``)::
 
     wpsim run --controller examples.my_batched:CrossTrack --scenario turn --turn-deg 135
+    wpsim evaluate examples.my_batched:CrossTrack --out reports/example-batched
+
+The second gives it a scorecard beside the six built-ins (docs/evaluate.md); as it is eq. 8, it
+ranks exactly where ``new`` does.
 
 When to use the batched interface. Only when the control law cannot be compiled by numba: it
 calls into another library, walks Python objects, or is being prototyped in a notebook. The law
