@@ -278,6 +278,32 @@ def test_run_means_give_the_tables_intervals(alone: Scorecard) -> None:
     assert mine["arrival_rate"].to_list() == table["arrival_rate"].to_list()
 
 
+def test_only_a_metric_constant_by_construction_goes_unranked(alone: Scorecard) -> None:
+    """Pure pursuit commands v = v_r, so under the ideal robot its eq. 13 is 0 in every run:
+    marked, not ranked, and nobody's "vs best". Under the realistic robot the actuators make
+    it non-zero, and it is ranked there (the check is per robot model). A metric that is 0 in
+    every run because the controller is good (never outside the corridor) is a result: ranked."""
+    r = alone.rankings
+    assert set(r.filter("constant")["metric"]) == {"mean_velocity_error"}
+    pp = r.filter(
+        (pl.col("controller") == "pure_pursuit") & (pl.col("metric") == "mean_velocity_error")
+    )
+    ideal = pp.filter(pl.col("robot_model") == "ideal").row(0, named=True)
+    real = pp.filter(pl.col("robot_model") == "realistic").row(0, named=True)
+    assert ideal["constant"]
+    assert ideal["value"] == 0.0
+    assert ideal["rank"] is None
+    assert not real["constant"]
+    assert real["value"] > 0.0
+    assert real["rank"] is not None
+    best = r.filter((pl.col("metric") == "mean_velocity_error") & (pl.col("rank") == 1))
+    assert "pure_pursuit" not in best.filter(pl.col("robot_model") == "ideal")["controller"]
+    unranked = r.filter(
+        ~pl.col("constant") & pl.col("rank").is_null() & pl.col("value").is_not_null()
+    )
+    assert unranked.height == 0
+
+
 def test_the_card_shows_every_metric(alone: Scorecard) -> None:
     from wpsim.report.render import md_escape
     from wpsim.report.scorecard import METRICS

@@ -162,6 +162,11 @@ METRICS: tuple[Metric, ...] = (
 _BY_COLUMN = {m.column: m for m in METRICS}
 #: Per-run mean columns (all but the arrival rate, which run_means gives from ``arrived``).
 _MEANS = tuple(m.column for m in METRICS if m.column != "arrival_rate")
+#: The metrics a controller can make constant by its construction alone, which the card marks
+#: and does not rank when every run of a controller under a model has one value: eq. 13 (a law
+#: that always commands v = v_r has no velocity error). Any other metric that is the same in
+#: every run (never outside the corridor: 0 s) is a result, and ranked.
+_BY_CONSTRUCTION = ("mean_velocity_error",)
 #: The built-in the turn-angle verdict compares with: the paper's new law (eq. 8).
 REFERENCE = "new"
 #: A controller "chatters" under a model when ω is at its limit on more than this share of
@@ -335,10 +340,13 @@ def rankings(data: CardData) -> pl.DataFrame:
     runs = data.ranked("test")
     keys = ["controller", "gain_set", "robot_model"]
     means = analysis.run_means(runs, keys, _MEANS)
-    constant = constant_metrics(runs, {c: c for c in _MEANS})
     rows = []
     for model in sorted(means["robot_model"].unique().to_list()):
         mine = means.filter(pl.col("robot_model") == model)
+        # per robot model: pure pursuit's eq. 13 is 0 under the ideal robot only
+        constant = constant_metrics(
+            runs.filter(pl.col("robot_model") == model), {c: c for c in _BY_CONSTRUCTION}
+        )
         for m in METRICS:
             if m.column == "arrival_rate":
                 sub = mine.select(
@@ -839,7 +847,7 @@ def _rank_tables(data: CardData, ranks: pl.DataFrame) -> Section:
                     value += " (constant)"
                 if r["rank"] == 1:
                     diff = "best"
-                elif r["diff"] is None:
+                elif r["diff"] is None or r["constant"]:
                     diff = "–"
                 else:
                     gap = _gap_text(r, m)
