@@ -60,12 +60,30 @@ def _wall_ns(fn, robot_steps: int) -> float:
     return best / robot_steps * 1e9
 
 
-@numba.njit(cache=True, nogil=True)
-def minimal_step(xy, n, k1, k2, v_r, v_max, w_max, wheel_max, a_v, a_w, b_v, b_w, dt, tol2, n_max):
+def _minimal(switch: bool):
+    """:func:`minimal_step` with the integrator as a run-time value (``switch``: its last
+    argument, ``exact``, picks forward Euler or the midpoint heading per robot-step, as the
+    kernel's ``par[P_EXACT]`` does) or compiled in (Euler; the argument is ignored)."""
+
+    @numba.njit(nogil=True)
+    def step(xy, n, k1, k2, v_r, v_max, w_max, wheel_max, a_v, a_w, b_v, b_w, dt, tol2, n_max, ex):
+        return _minimal_body(
+            xy, n, k1, k2, v_r, v_max, w_max, wheel_max, a_v, a_w, b_v, b_w, dt, tol2, n_max,
+            ex if switch else False,
+        )  # fmt: skip
+
+    return step
+
+
+@numba.njit(inline="always")
+def _minimal_body(
+    xy, n, k1, k2, v_r, v_max, w_max, wheel_max, a_v, a_w, b_v, b_w, dt, tol2, n_max, exact
+):
     """Eq. 8 on ``n`` identical robots along the polyline ``xy`` (M, 2), every robot in one
     loop per step: selector (eq. 11), errors (eq. 3, 9), the law, soft limits, eq. 7 and the
     wheel clip, eq. 5, the sums of eq. 12 and 13, forward Euler with the heading kept as a unit
-    vector and rotated by a Taylor polynomial (as the kernel does). Returns (robot-steps, Σ|T|)."""
+    vector and rotated by a Taylor polynomial (as the kernel does; with ``exact``, the position
+    is advanced along the midpoint heading). Returns (robot-steps, Σ|T|)."""
     x = np.full(n, xy[0, 0])
     y = np.full(n, xy[0, 1])
     h0 = math.atan2(xy[1, 1] - xy[0, 1], xy[1, 0] - xy[0, 0])
@@ -109,9 +127,15 @@ def minimal_step(xy, n, k1, k2, v_r, v_max, w_max, wheel_max, a_v, a_w, b_v, b_w
             w = b_w * (wr - wl)
             sum_t[i] += abs(cross)
             sum_dv[i] += abs(v - v_r)
-            x[i] += v * dt * c
-            y[i] += v * dt * s
             a = w * dt
+            if exact:
+                h = 0.5 * a
+                ch = 1.0 - 0.5 * h * h
+                x[i] += v * dt * (c * ch - s * h)
+                y[i] += v * dt * (s * ch + c * h)
+            else:
+                x[i] += v * dt * c
+                y[i] += v * dt * s
             u = a * a
             ca = 1.0 - u * (0.5 - u * (1.0 / 24.0))
             sa = a * (1.0 - u * (1.0 / 6.0 - u * (1.0 / 120.0)))
@@ -123,25 +147,70 @@ def minimal_step(xy, n, k1, k2, v_r, v_max, w_max, wheel_max, a_v, a_w, b_v, b_w
     return steps, sum_t.sum() + 0.0 * sum_dv.sum()
 
 
-@pytest.fixture(scope="session")
-def minimal_step_ns(turn_135) -> float:
-    """ns per robot-step of :func:`minimal_step` at N = 16 384 on the 3π/4 turn (min of 3),
-    this session: the floor of a fused step on this machine."""
+#: The minimal fused step with Euler compiled in, and with the integrator a run-time value.
+minimal_step = _minimal(False)
+minimal_step_switched = _minimal(True)
+
+
+def _minimal_args(turn_135):
     from wpsim.robot import PAPER
 
     r = PAPER
     d_w, w_t = r.wheel_diameter, r.wheel_track
     args = (1.51, 45.84, r.v_ref, r.v_max, r.omega_max, r.wheel_speed_max)
-    args += (2.0 / d_w, w_t / d_w, d_w / 4.0, d_w / (2.0 * w_t), 0.01, 100.0, 100_000)
-    xy = np.ascontiguousarray(turn_135.waypoints)
-    minimal_step(xy, 4, *args)  # compile (or load)
+    args += (2.0 / d_w, w_t / d_w, d_w / 4.0, d_w / (2.0 * w_t), 0.01, 100.0, 100_000, False)
+    return np.ascontiguousarray(turn_135.waypoints), args
+
+
+def _minimal_ns(fn, xy, args, n: int = 16384, repeats: int = 3) -> tuple[float, float]:
+    """(min CPU ns per robot-step over ``repeats`` calls of ``fn`` at N = ``n``, Σ|T|)."""
+    fn(xy, 4, *args)  # compile
     best = float("inf")
-    for _ in range(3):
+    total = math.nan
+    for _ in range(repeats):
         t0 = time.process_time()
-        steps, total = minimal_step(xy, 16384, *args)
+        steps, total = fn(xy, n, *args)
         best = min(best, (time.process_time() - t0) / steps * 1e9)
+    return best, total
+
+
+@pytest.fixture(scope="session")
+def minimal_step_ns(turn_135) -> float:
+    """ns per robot-step of :func:`minimal_step` at N = 16 384 on the 3π/4 turn (min of 3),
+    this session: the floor of a fused step on this machine."""
+    xy, args = _minimal_args(turn_135)
+    best, total = _minimal_ns(minimal_step, xy, args)
     assert math.isfinite(total)
     return best
+
+
+def bench_runtime_switch(benchmark, turn_135):
+    """Issue 21: what a switch costs as a run-time value rather than compiled in. The minimal
+    fused step with the integrator read at run time (``minimal_step_switched``, Euler chosen)
+    against the same step with Euler compiled in, at N = 16 384 on one core, alternated 5
+    times (min of 3 calls each). Stores ``switch_ns_per_robot_step`` (the difference; the
+    kernel keeps a switch run-time where it is ≤ 0.5 ns) and ``ratio_to_compiled``. The two
+    give the same Σ|T| bit for bit (a wrong answer fails)."""
+    benchmark.group = "simulator"
+    xy, args = _minimal_args(turn_135)
+    n = 256 if benchmark.disabled else 16384
+    compiled, switched = [], []
+    for _ in range(1 if benchmark.disabled else 5):
+        ns_c, t_c = _minimal_ns(minimal_step, xy, args, n)
+        ns_s, t_s = _minimal_ns(minimal_step_switched, xy, args, n)
+        assert t_c == t_s
+        compiled.append(ns_c)
+        switched.append(ns_s)
+    benchmark.pedantic(minimal_step_switched, args=(xy, n, *args), rounds=3, iterations=1)
+    if benchmark.stats is None:
+        return
+    c, w = min(compiled), min(switched)
+    info = benchmark.extra_info
+    info["n_robots"] = n
+    info["compiled_ns_per_robot_step"] = c
+    info["runtime_ns_per_robot_step"] = w
+    info["switch_ns_per_robot_step"] = w - c
+    info["ratio_to_compiled"] = w / c
 
 
 @pytest.fixture(scope="session")
