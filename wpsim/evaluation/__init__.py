@@ -174,7 +174,6 @@ def evaluate(
             name, or a controller named as a built-in; before any work.
         FileExistsError: ``out`` holds a card and ``force`` is False.
     """
-    from wpsim import controllers as registry
     from wpsim.controllers import BUILTIN
     from wpsim.progress import Progress
     from wpsim.report.scorecard import build_card
@@ -188,38 +187,14 @@ def evaluate(
             f"{os.fspath(directory)} holds a card of an earlier evaluation; give force=True "
             "(--force) to replace it, or another out (--out)"
         )
-    loaded = {}
-    for spec in names:
-        if spec in BUILTIN:
-            loaded[spec] = registry.get(spec)
-            continue
-        ctrl = probe(spec, the_suite.robot_models)  # ValueError: does not load, compile or run
-        if ctrl.name in BUILTIN:
-            raise ValueError(
-                f"controller {spec!r} is named {ctrl.name!r}, as a built-in: give it a name of "
-                "its own (its name attribute)"
-            )
-        loaded[spec] = ctrl
-    seen: dict[str, str] = {}
-    for spec, ctrl in loaded.items():
-        if ctrl.name in seen:
-            raise ValueError(
-                f"controllers {seen[ctrl.name]!r} and {spec!r} are both named {ctrl.name!r}: "
-                "the card tells controllers apart by name"
-            )
-        seen[ctrl.name] = spec
+    loaded = _load(names, the_suite)
 
     def make(label: str, unit: str) -> Progress:
         return Progress(label=label, unit=unit, enabled=progress)
 
     builtins = builtin_results(the_suite, root=results, progress=make)
     if force:
-        for n in _WRITTEN:
-            target = directory / n
-            if target.is_dir():
-                shutil.rmtree(target)
-            elif target.exists():
-                target.unlink()
+        _clear(directory)
     directory.mkdir(parents=True, exist_ok=True)
     records = []
     for spec, ctrl in loaded.items():
@@ -242,14 +217,8 @@ def evaluate(
             os.fspath(directory),
         ]
     )
-    card = build_card(
-        the_suite,
-        builtins,
-        records,
-        directory,
-        gain_set="tuned" if tune else "default",
-        command=line,
-    )
+    gain_set = "tuned" if tune else "default"
+    card = build_card(the_suite, builtins, records, directory, gain_set=gain_set, command=line)
     return Scorecard(
         suite=the_suite,
         directory=directory,
@@ -268,3 +237,47 @@ def evaluate(
         seconds=time.perf_counter() - t0,
         cpu_seconds=time.process_time() - cpu0,
     )
+
+
+def _load(names: Sequence[str], suite: Suite) -> dict[str, object]:
+    """Each controller of ``names`` loaded, a user's checked first (it imports, compiles under
+    every robot model of ``suite`` and runs a step: :func:`probe`), by its spec.
+
+    Raises:
+        ValueError: a controller that does not load, compile or run; one named as a built-in;
+            two of one name.
+    """
+    from wpsim import controllers as registry
+    from wpsim.controllers import BUILTIN
+
+    loaded = {}
+    for spec in names:
+        if spec in BUILTIN:
+            loaded[spec] = registry.get(spec)
+            continue
+        ctrl = probe(spec, suite.robot_models)  # ValueError: does not load, compile or run
+        if ctrl.name in BUILTIN:
+            raise ValueError(
+                f"controller {spec!r} is named {ctrl.name!r}, as a built-in: give it a name of "
+                "its own (its name attribute)"
+            )
+        loaded[spec] = ctrl
+    seen: dict[str, str] = {}
+    for spec, ctrl in loaded.items():
+        if ctrl.name in seen:
+            raise ValueError(
+                f"controllers {seen[ctrl.name]!r} and {spec!r} are both named {ctrl.name!r}: "
+                "the card tells controllers apart by name"
+            )
+        seen[ctrl.name] = spec
+    return loaded
+
+
+def _clear(directory: Path) -> None:
+    """Remove what :func:`evaluate` writes into ``directory`` (:data:`_WRITTEN`), nothing else."""
+    for n in _WRITTEN:
+        target = directory / n
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
