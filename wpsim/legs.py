@@ -347,6 +347,263 @@ def merge_histograms(hist_start, hist_size, leg_group, bins, counts, n_groups):
     return dense, lo
 
 
+@numba.njit(cache=True, nogil=True)
+def _close_hist(slot, lane, cur, hist, state, rec, n_rec, pairs, n_pairs):
+    """Append the slot's open histogram (leg ``cur``) to the records ``rec`` (lane, leg,
+    pairs; columns [0, n_rec)) and its (bin, count) pairs to ``pairs``, in bin order; reset it.
+    Returns (rec, n_rec, pairs, n_pairs), grown when full."""
+    if n_rec == rec.shape[1]:
+        bigger = np.empty((3, 2 * n_rec + 64), np.int64)
+        bigger[:, :n_rec] = rec[:, :n_rec]
+        rec = bigger
+    lo = state[slot, H_LO]
+    hi = state[slot, H_HI]
+    need = n_pairs + (hi - lo + 1 if hi >= lo else 0)
+    if need > pairs.shape[1]:
+        bigger_p = np.empty((2, max(2 * pairs.shape[1], need + 1024)), np.int64)
+        bigger_p[:, :n_pairs] = pairs[:, :n_pairs]
+        pairs = bigger_p
+    start = n_pairs
+    for b in range(lo, hi + 1):
+        c = hist[slot, b]
+        if c:
+            pairs[0, n_pairs] = b + HIST_BASE
+            pairs[1, n_pairs] = c
+            n_pairs += 1
+            hist[slot, b] = 0
+    rec[0, n_rec] = lane
+    rec[1, n_rec] = cur
+    rec[2, n_rec] = n_pairs - start
+    state[slot, H_N] = 0
+    state[slot, H_LO] = N_HIST
+    state[slot, H_HI] = -1
+    return rec, n_rec + 1, pairs, n_pairs
+
+
+# Per-slot state of :class:`LegHistograms` (rows of ``state``, int64): the open leg, its
+# samples, the lowest and highest bin used.
+H_LEG, H_N, H_LO, H_HI = range(4)
+N_HSTATE = 4
+
+
+@numba.njit(cache=True, nogil=True)
+def histogram_rows(slot, lane, k, cross, hist, state, rec, pairs):
+    """Add rows (in arrival order; each run's rows in step order) to the |T| histograms of
+    their runs' open legs: row i of run ``lane[i]`` in slot ``slot[i]``, active waypoint
+    ``k[i]`` (leg k − 1), cross-track error ``cross[i]`` (mm). A row of another leg than its
+    slot's open one closes that leg first. Returns (rec, n_rec, pairs, n_pairs): the legs closed
+    (:func:`_close_hist`)."""
+    n_rec = 0
+    n_pairs = 0
+    for i in range(slot.shape[0]):
+        s = slot[i]
+        g = k[i] - 1
+        if state[s, H_N] > 0 and g != state[s, H_LEG]:
+            rec, n_rec, pairs, n_pairs = _close_hist(
+                s, lane[i], state[s, H_LEG], hist, state, rec, n_rec, pairs, n_pairs
+            )
+        state[s, H_LEG] = g
+        state[s, H_N] += 1
+        b = _hist_bin(abs(cross[i]))
+        hist[s, b] += 1
+        state[s, H_LO] = min(state[s, H_LO], b)
+        state[s, H_HI] = max(state[s, H_HI], b)
+    return rec, n_rec, pairs, n_pairs
+
+
+@numba.njit(cache=True, nogil=True)
+def close_histograms(slots, lanes, hist, state, rec, pairs):
+    """Close the open leg of each of ``slots`` (of runs ``lanes`` that completed)."""
+    n_rec = 0
+    n_pairs = 0
+    for j in range(slots.shape[0]):
+        s = slots[j]
+        if state[s, H_N] > 0:
+            rec, n_rec, pairs, n_pairs = _close_hist(
+                s, lanes[j], state[s, H_LEG], hist, state, rec, n_rec, pairs, n_pairs
+            )
+    return rec, n_rec, pairs, n_pairs
+
+
+@numba.njit(cache=True, nogil=True)
+def _gather(rec_lane, rec_leg, rec_start, rec_size, alive, rank, pairs, n_out):
+    """The records of the runs of ``rank`` (≥ 0: the run's position in the completion), in
+    (rank, leg) order: (their indices, their pairs concatenated, each one's pair count)."""
+    idx = np.empty(n_out, np.int64)
+    m = 0
+    for i in range(rec_lane.shape[0]):
+        if alive[i] and rank[rec_lane[i]] >= 0:
+            idx[m] = i
+            m += 1
+    idx = idx[:m]
+    keys = np.empty(m, np.int64)
+    for j in range(m):
+        i = idx[j]
+        keys[j] = rank[rec_lane[i]] * (1 << 32) + rec_leg[i]
+    idx = idx[np.argsort(keys)]
+    total = 0
+    for i in idx:
+        total += rec_size[i]
+    out = np.empty((2, total), np.int64)
+    sizes = np.empty(m, np.int64)
+    p = 0
+    for j in range(m):
+        i = idx[j]
+        sizes[j] = rec_size[i]
+        for q in range(rec_start[i], rec_start[i] + rec_size[i]):
+            out[0, p] = pairs[0, q]
+            out[1, p] = pairs[1, q]
+            p += 1
+    return idx, out, sizes
+
+
+class LegHistograms:
+    """The |T| histograms of the legs of a batch's runs, from their trace rows (when the
+    simulator hands over the legs' other statistics itself: :func:`wpsim.sim.simulate`'s
+    ``legs``); one slot per run in flight, and the closed legs' histograms kept until their run
+    completes.
+
+    Args:
+        n_runs: the batch's runs (rows name them by their lane, 0 … n_runs − 1).
+    """
+
+    def __init__(self, n_runs: int) -> None:
+        self.slot_of = np.full(n_runs, -1, np.int64)
+        self.free = np.zeros(0, np.int64)
+        self.hist = np.zeros((0, N_HIST), np.int32)
+        self.state = np.zeros((0, N_HSTATE), np.int64)
+        self._grow(256)
+        self._rec = np.zeros((4, 0), np.int64)  # lane, leg, first pair, pairs
+        self._alive = np.zeros(0, bool)
+        self._pairs = np.zeros((2, 0), np.int64)
+
+    def _grow(self, n: int) -> None:
+        old = self.hist.shape[0]
+        hist = np.zeros((n, N_HIST), np.int32)
+        state = np.zeros((n, N_HSTATE), np.int64)
+        state[:, H_LO] = N_HIST
+        state[:, H_HI] = -1
+        hist[:old], state[:old] = self.hist, self.state
+        self.hist, self.state = hist, state
+        self.free = np.concatenate([self.free, np.arange(n - 1, old - 1, -1)])
+
+    def slots(self, lanes: np.ndarray) -> np.ndarray:
+        """The slot of each of ``lanes`` (rows' runs), allocated on first sight."""
+        out = self.slot_of[lanes]
+        new = np.unique(lanes[out < 0])
+        if new.size:
+            while self.free.size < new.size:
+                self._grow(2 * self.hist.shape[0])
+            self.slot_of[new] = self.free[-new.size :][::-1]
+            self.free = self.free[: -new.size]
+            out = self.slot_of[lanes]
+        return out
+
+    def _keep(self, result: tuple) -> None:
+        rec, n_rec, pairs, n_pairs = result
+        if not n_rec:
+            return
+        first = self._pairs.shape[1] + np.concatenate([[0], np.cumsum(rec[2, : n_rec - 1])])
+        self._rec = np.concatenate(
+            [self._rec, np.stack([rec[0, :n_rec], rec[1, :n_rec], first, rec[2, :n_rec]])], axis=1
+        )
+        self._alive = np.concatenate([self._alive, np.ones(n_rec, bool)])
+        self._pairs = np.concatenate([self._pairs, pairs[:, :n_pairs]], axis=1)
+
+    def add(self, lanes: np.ndarray, k: np.ndarray, cross: np.ndarray) -> None:
+        """Add rows of runs ``lanes`` with active waypoints ``k`` and cross-track errors
+        ``cross`` (mm), in arrival order."""
+        slots = self.slots(lanes)
+        self._keep(
+            histogram_rows(
+                slots,
+                np.ascontiguousarray(lanes, dtype=np.int64),
+                np.ascontiguousarray(k, dtype=np.int64),
+                np.ascontiguousarray(cross, dtype=np.float64),
+                self.hist,
+                self.state,
+                np.empty((3, 64), np.int64),
+                np.empty((2, 4096), np.int64),
+            )
+        )
+
+    def take(self, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The histograms of the legs of ``lanes`` (runs that completed; their slots freed), in
+        the order of ``lanes`` and by leg within each: (each leg's pair count (L,), the pairs'
+        bins and counts), as :func:`wpsim.logs.schemas.encode_legs` takes them."""
+        lanes = np.asarray(lanes, dtype=np.int64)
+        have = self.slot_of[lanes] >= 0
+        slots = self.slot_of[lanes[have]]
+        self._keep(
+            close_histograms(
+                slots,
+                lanes[have],
+                self.hist,
+                self.state,
+                np.empty((3, 64), np.int64),
+                np.empty((2, 4096), np.int64),
+            )
+        )
+        self.free = np.concatenate([self.free, slots])
+        self.slot_of[lanes[have]] = -1
+        rank = np.full(self.slot_of.shape[0], -1, np.int64)
+        rank[lanes] = np.arange(lanes.shape[0])
+        idx, pairs, sizes = _gather(
+            self._rec[0], self._rec[1], self._rec[2], self._rec[3], self._alive, rank,
+            self._pairs, self._rec.shape[1],
+        )  # fmt: skip
+        self._alive[idx] = False
+        if (~self._alive).sum() > max(1024, self._alive.size // 2):  # compact the store
+            keep = np.flatnonzero(self._alive)
+            sizes_k = self._rec[3, keep]
+            starts = self._rec[2, keep]
+            take = np.repeat(starts - np.cumsum(np.concatenate([[0], sizes_k[:-1]])), sizes_k)
+            take += np.arange(take.size)
+            self._pairs = self._pairs[:, take]
+            self._rec = self._rec[:, keep]
+            self._rec[2] = np.concatenate([[0], np.cumsum(sizes_k[:-1])]).astype(np.int64)
+            self._alive = np.ones(keep.size, bool)
+        return sizes, pairs[0], pairs[1]
+
+
+def leg_columns(
+    run_ids: np.ndarray, legs: np.ndarray
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The LegSummaries columns of runs ``run_ids`` (R,) from their per-leg sums ``legs``
+    ((R, M, N_LEG), :func:`wpsim.sim.simulate`'s ``legs``): every leg with samples, by run in
+    the order given and by leg within each. Returns (the :data:`wpsim.logs.schemas.LEG_FIELDS`
+    columns, the safety columns :data:`wpsim.safety.LEG_COLUMNS`; the turn columns NaN for
+    leg 0)."""
+    from wpsim.safety import LEG_COLUMNS
+
+    r, g = np.nonzero(legs[:, :, st.LG_SAMPLES] > 0)
+    sel = legs[r, g]
+    cols = {
+        "run": np.asarray(run_ids)[r],
+        "leg": g,
+        "samples": sel[:, st.LG_SAMPLES],
+        "first_step": sel[:, st.LG_FIRST],
+        "last_step": sel[:, st.LG_LAST],
+        "sum_abs_cross_track": sel[:, st.LG_ABS_T],
+        "sum_sq_cross_track": sel[:, st.LG_SQ_T],
+        "max_abs_cross_track": sel[:, st.LG_MAX_T],
+        "sum_abs_velocity_error": sel[:, st.LG_ABS_DV],
+        "angular_effort": sel[:, st.LG_EFFORT],
+        "saturated": sel[:, st.LG_SAT],
+    }
+    cut = np.where(g == 0, np.nan, sel[:, st.LG_CUT])
+    over = np.where(g == 0, np.nan, sel[:, st.LG_OVER])
+    values = (
+        sel[:, st.LG_MAX_D],
+        sel[:, st.LG_SUM_D],
+        sel[:, st.LG_OUT_N],
+        sel[:, st.LG_OUT_D],
+        cut,
+        over,
+    )
+    return cols, dict(zip(LEG_COLUMNS, values, strict=True))
+
+
 def hist_value(bins: np.ndarray) -> np.ndarray:
     """The value a logged histogram bin (``LegSummaries.hist_bin``) stands for: the middle (in
     bit patterns, about the geometric middle) of the |T| it holds, mm; within

@@ -151,9 +151,21 @@ class TraceSink(Protocol):
     A block holds rows of many runs in any order (continuous batching interleaves them), but
     each run's rows arrive in increasing step order, across blocks too. The arrays are only
     valid during the call. Calls come from one thread at a time (perhaps not the caller's).
+
+    A sink that needs only some of the fields says which in an attribute ``trace_fields``
+    (a set of their names; ``waypoint`` always comes): the kernel then writes and the simulator
+    derives only those (a sweep logged without a trace needs the cross-track error alone, for
+    its legs' |T| histograms, and the pose for the Foxglove poses).
     """
 
     def record_rows(self, run: I64, step: I64, fields: dict[str, np.ndarray]) -> None: ...
+
+
+#: ``legs=`` of :func:`simulate` as a callback: ``(robots, legs)`` with the robots' (R,)
+#: indices and their (R, M, N_LEG) per-leg sums (:data:`wpsim.kernel.stages.LG_SAMPLES` …;
+#: row g is leg g, the samples whose active waypoint is g + 1; M the most waypoints of the
+#: batch's polylines), called just before ``on_complete`` for the same robots.
+LegsCallback = Callable[[I64, F64], None]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -231,6 +243,8 @@ class SimResult:
             on-disk cache, s (0 when this process had it already).
         compiled_from_cache: the kernel was loaded from the on-disk cache, not compiled.
         robot_model: the robot model simulated (:class:`wpsim.realism.Realism`).
+        legs: (N, M, N_LEG) per-leg sums of each robot (``legs=True``; see
+            :data:`LegsCallback`), else None.
     """
 
     run: RunMetrics
@@ -247,6 +261,7 @@ class SimResult:
     compile_seconds: float = 0.0
     compiled_from_cache: bool = False
     robot_model: Realism = IDEAL
+    legs: F64 | None = None
 
     @property
     def metrics(self) -> pl.DataFrame:
@@ -301,6 +316,7 @@ def simulate(
     report_every: int | None = None,
     robot_model: Realism | str | None = None,
     noise_ids: Sequence[int] | None = None,
+    legs: bool | LegsCallback = False,
 ) -> SimResult:
     """Simulate N runs until each has arrived or timed out.
 
@@ -335,6 +351,9 @@ def simulate(
         noise_ids: (N,) each run's own id, whose noise (with the model's ``noise_seed``) it
             draws; by default 0 … N−1. A run's result depends only on its id and inputs: a
             batch of N runs with ids I equals N runs of one with ids I[j], bit for bit.
+        legs: the per-leg sums of each run (what a sweep's ``/wpsim/legs`` channel holds,
+            computed in the kernel as it computes the run's sums): True to keep them in
+            :attr:`SimResult.legs`, or a :data:`LegsCallback` to receive them as runs complete.
 
     Returns:
         A :class:`SimResult`. Memory is O(N) without a trace.
@@ -403,6 +422,13 @@ def simulate(
                 f"trace must be a bool or a sink with record_rows(run, step, fields), got "
                 f"{type(sink).__name__}"
             )
+    wanted = getattr(sink, "trace_fields", None)
+    wanted = None if wanted is None else frozenset(wanted)
+    if legs is None:
+        legs = False
+    if legs is not True and legs is not False and not callable(legs):
+        raise TypeError(f"legs must be a bool or a callable(robots, legs), got {legs!r}")
+    legs_cb = legs if callable(legs) else None
     dt = float(settings.dt)
     exact = settings.integrator == "exact"
     realism = _realism(robot_model)
@@ -443,7 +469,9 @@ def simulate(
         work=float(np.minimum(n_limit + 1.0, 1.5 * nominal + 1.0).sum()),
         **extra,  # type: ignore[arg-type]
     )
-    rows_cb, done_cb = _callbacks(sink, on_complete, dt)
+    rows_cb, done_cb = _callbacks(sink, on_complete, dt, wanted, legs_cb)
+    with_legs = legs is not False
+    names = trace_schema.kernel_rows(wanted)
     user_sink = sink is not None and not isinstance(sink, _Recorder)
     max_ticks = report_every or engine.MAX_TICKS
     name = controller.name
@@ -467,6 +495,8 @@ def simulate(
             rows=rows_cb,
             done=done_cb,
             max_ticks=max_ticks,
+            legs=with_legs,
+            names=names,
         )
         engine_name = "fused"
     else:
@@ -480,6 +510,8 @@ def simulate(
             rows=rows_cb,
             done=done_cb,
             max_ticks=max_ticks,
+            legs=with_legs,
+            names=names,
         )
         engine_name = "batched"
     if outcome.error is not None:
@@ -503,6 +535,7 @@ def simulate(
         compile_seconds=kernel.compile_seconds,
         compiled_from_cache=kernel.cached,
         robot_model=realism,
+        legs=outcome.out_legs if legs is True else None,
     )
 
 
@@ -567,22 +600,30 @@ def _work_queue(n: int, work: float) -> engine.Runs:
 
 
 def _callbacks(
-    sink: object, on_complete: CompletionCallback | None, dt: float
+    sink: object,
+    on_complete: CompletionCallback | None,
+    dt: float,
+    wanted: frozenset[str] | None = None,
+    legs: LegsCallback | None = None,
 ) -> tuple[engine.RowsCallback | None, engine.DoneCallback | None]:
-    """The engine's callbacks: kernel trace rows to :data:`TRACE_FIELDS` for the sink; completed
-    runs to their metrics for ``on_complete``."""
+    """The engine's callbacks: kernel trace rows to :data:`TRACE_FIELDS` (those ``wanted``)
+    for the sink; completed runs to their per-leg sums for ``legs`` and their metrics for
+    ``on_complete``."""
     rows_cb = None
     if sink is not None:
         deliver = sink.record_rows  # type: ignore[attr-defined]
 
         def rows_cb(run: I64, step: I64, raw: dict[str, np.ndarray]) -> None:
-            deliver(run, step, trace_schema.derive(step, raw, dt))
+            deliver(run, step, trace_schema.derive(step, raw, dt, wanted))
 
     done_cb = None
-    if on_complete is not None:
+    if on_complete is not None or legs is not None:
 
-        def done_cb(run: I64, out_f: F64, out_i: I64) -> None:
-            on_complete(run, RunMetrics.from_sums(out_f[run], out_i[run], dt))
+        def done_cb(run: I64, out_f: F64, out_i: I64, out_legs: F64) -> None:
+            if legs is not None:
+                legs(run, out_legs[run])
+            if on_complete is not None:
+                on_complete(run, RunMetrics.from_sums(out_f[run], out_i[run], dt))
 
     return rows_cb, done_cb
 

@@ -106,11 +106,40 @@ def wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def derive(step: np.ndarray, raw: dict[str, np.ndarray], dt: float) -> dict[str, np.ndarray]:
+#: The kernel rows each derived column is computed from (the others are kernel rows).
+_DERIVED_FROM: dict[str, tuple[str, ...]] = {
+    "t": (),
+    "heading": ("heading_raw",),
+    "theta_e": ("x_e", "y_e"),
+    "est_heading": ("est_heading_raw",),
+}
+
+
+def kernel_rows(wanted: frozenset[str] | None) -> frozenset[str] | None:
+    """The kernel rows (:data:`KERNEL_ROWS` names) that :func:`derive` needs for the trace
+    columns ``wanted`` (None: every column, every row)."""
+    if wanted is None:
+        return None
+    out: set[str] = set()
+    for name in wanted:
+        out.update(_DERIVED_FROM.get(name, (name,)))
+    out.discard("waypoint")
+    return frozenset(out)
+
+
+def derive(
+    step: np.ndarray,
+    raw: dict[str, np.ndarray],
+    dt: float,
+    wanted: frozenset[str] | None = None,
+) -> dict[str, np.ndarray]:
     """The trace columns of a block of kernel rows ``raw`` (by :data:`KERNEL_ROWS` names) at
-    steps ``step``: t = i·dt, the wrapped headings and θ_e added, in :data:`COLUMNS`' order."""
+    steps ``step``: t = i·dt, the wrapped headings and θ_e added, in :data:`COLUMNS`' order;
+    only the columns ``wanted`` when given (and ``waypoint``)."""
     out: dict[str, np.ndarray] = {}
     for c in COLUMNS:
+        if wanted is not None and c.name not in wanted and c.name != "waypoint":
+            continue
         if c.name == "t":
             out["t"] = step * dt
         elif c.name == "heading":

@@ -53,7 +53,7 @@ MAX_TICKS = 4096
 THREAD_MIN_ROBOT_STEPS = 400_000
 
 RowsCallback = Callable[[I64, I64, dict[str, np.ndarray]], None]
-DoneCallback = Callable[[I64, F64, I64], None]  # (runs, out_f, out_i)
+DoneCallback = Callable[[I64, F64, I64, F64], None]  # (runs, out_f, out_i, out_legs)
 
 
 def _c(a: object, dtype: type) -> np.ndarray:
@@ -233,28 +233,53 @@ class _Shared:
             return lo, hi, hi < self.order.shape[0]
 
 
+#: The kernel's trace rows written at each trace level (``ctl[CTL_TRACE_LEVEL]``), by name.
+LEVEL_ROWS: dict[int, tuple[str, ...]] = {
+    st.TRACE_ALL: (*KERNEL_ROWS, *KERNEL_ROWS_REALISTIC),
+    st.TRACE_POSE: ("x", "y", "heading_raw", "cross_track"),
+    st.TRACE_CROSS: ("cross_track",),
+}
+
+
+def trace_level(names: frozenset[str] | None) -> int:
+    """The cheapest trace level (``TRACE_*`` of :mod:`wpsim.kernel.stages`) whose rows hold the
+    kernel rows ``names`` (None: all)."""
+    if names is not None:
+        for level in (st.TRACE_CROSS, st.TRACE_POSE):
+            if names <= set(LEVEL_ROWS[level]):
+                return level
+    return st.TRACE_ALL
+
+
 class _Output:
-    """Hands trace rows and completed runs to the caller, one worker at a time."""
+    """Hands trace rows and completed runs to the caller, one worker at a time: of the trace,
+    the kernel rows ``names`` (None: every row written)."""
 
     def __init__(
         self,
         rows: RowsCallback | None,
         done: DoneCallback | None,
         lock: threading.Lock,
-        out: tuple[F64, I64],
+        out: tuple[F64, I64, F64],
+        names: frozenset[str] | None = None,
     ) -> None:
         self.rows = rows
         self.done = done
         self.lock = lock
         self.out = out
+        self.names = names
 
     def flush(self, tr_f: F64, tr_i: I64, ctl: I64) -> None:
         n = int(ctl[st.CTL_TRACE_N])
         if n and self.rows is not None:
-            fields = {name: tr_f[row, :n] for name, row in KERNEL_ROWS.items()}
+            rows = {**KERNEL_ROWS, **KERNEL_ROWS_REALISTIC}
+            written = LEVEL_ROWS[int(ctl[st.CTL_TRACE_LEVEL])]
+            fields = {
+                name: tr_f[rows[name], :n]
+                for name in written
+                if rows[name] < tr_f.shape[0] and (self.names is None or name in self.names)
+            }
             fields["waypoint"] = tr_i[st.T_WAYPOINT, :n]
-            if tr_f.shape[0] > st.N_TRACE_F:  # a realistic robot (issue 13)
-                fields.update({name: tr_f[row, :n] for name, row in KERNEL_ROWS_REALISTIC.items()})
             with self.lock:
                 self.rows(tr_i[st.T_RUN, :n], tr_i[st.T_STEP, :n], fields)
         ctl[st.CTL_TRACE_N] = 0
@@ -269,27 +294,43 @@ class _Output:
 
 @dataclass(frozen=True, slots=True)
 class Outcome:
-    """Per-run results of a kernel run and how it ran."""
+    """Per-run results of a kernel run and how it ran (``out_legs``: (R, M, N_LEG) per-leg
+    sums, or no rows when they were not asked for)."""
 
     out_f: F64
     out_i: I64
     threads: int
     lanes: int
     error: tuple[int, int, float, float] | None  # (run, step, v, ω) of a non-finite command
+    out_legs: F64 = field(default_factory=lambda: np.zeros((0, 1, st.N_LEG)))
 
 
-def _lane_state(L: int, runs: Runs) -> tuple[np.ndarray, ...]:
-    """A worker's lane arrays: fs, ints, mem, glane, dead, ctl, tf, ti (see
-    :mod:`wpsim.kernel.template_lanes`)."""
+def _outputs(runs: Runs, legs: bool) -> tuple[F64, I64, F64]:
+    """The per-run output arrays: sums, counts, and the per-leg sums (rows only with ``legs``:
+    (R, M, N_LEG) zeros, M the polylines' most waypoints)."""
+    n = runs.n
+    m = runs.batch.xy.shape[1]
+    return (
+        np.full((n, st.N_OUT_F), np.nan),
+        np.zeros((n, st.N_OUT_I), np.int64),
+        np.zeros((n if legs else 0, m, st.N_LEG)),
+    )
+
+
+def _lane_state(L: int, runs: Runs, level: int = st.TRACE_ALL) -> tuple[np.ndarray, ...]:
+    """A worker's lane arrays: fs, ints, mem, glane, dead, ctl (at trace level ``level``), tf,
+    ti (see :mod:`wpsim.kernel.template_lanes`)."""
     from wpsim.kernel.template_lanes import N_TF, N_TI
 
+    ctl = np.zeros(st.N_CTL, np.int64)
+    ctl[st.CTL_TRACE_LEVEL] = level
     return (
         np.zeros((L, st.N_FLOAT + runs.extra_f)),
         np.zeros((L, st.N_INT + (st.N_REAL_I if runs.real else 0)), np.int64),
         np.zeros((L, runs.memory_size)),
         np.zeros((L, runs.gains.shape[1])),
         np.zeros(L, np.int64),
-        np.zeros(st.N_CTL, np.int64),
+        ctl,
         np.zeros((N_TF, L + _PAD)),
         np.zeros((N_TI, L + _PAD), np.int64),
     )
@@ -316,25 +357,28 @@ def run_fused(
     rows: RowsCallback | None,
     done: DoneCallback | None,
     max_ticks: int = MAX_TICKS,
+    legs: bool = False,
+    names: frozenset[str] | None = None,
 ) -> Outcome:
     """Run every run of ``runs`` through the fused kernel ``run_kernel``, with law number
-    ``law_id`` of its module and the law's options ``lopt``."""
+    ``law_id`` of its module and the law's options ``lopt``; with ``legs``, the per-leg sums
+    too; of the trace, the kernel rows ``names`` (None: all)."""
     n = runs.n
-    out_f = np.full((n, st.N_OUT_F), np.nan)
-    out_i = np.zeros((n, st.N_OUT_I), np.int64)
+    out_f, out_i, out_legs = _outputs(runs, legs)
     geometry = runs.geometry()
     args_mid = (runs.queue_args(), runs.gains, geometry, runs.par, _c(runs.keys, np.uint64))
     args_tail = (runs.rpar, _c(lopt, np.float64), int(law_id), out_f, out_i)
     lock = threading.Lock()
     chunk = n if threads == 1 else max(lanes, math.ceil(n / (threads * 8)))
     shared = _Shared(np.arange(n, dtype=np.int64), 0, chunk, threading.Lock(), threading.Event())
-    output = _Output(rows, done, lock, (out_f, out_i))
+    output = _Output(rows, done, lock, (out_f, out_i, out_legs), names)
     tracing = rows is not None
+    level = trace_level(names)
     errors: list[tuple[int, int, float, float]] = []
 
     def work() -> None:
         L = lanes
-        fs, ints, mem, glane, dead, ctl, _, _ = _lane_state(L, runs)
+        fs, ints, mem, glane, dead, ctl, _, _ = _lane_state(L, runs, level)
         lo, hi, more = shared.take()
         ctl[st.CTL_Q_NEXT], ctl[st.CTL_Q_END], ctl[st.CTL_MORE] = lo, hi, more
         done_buf = np.zeros(max(L, DONE_ROWS), np.int64)
@@ -357,6 +401,7 @@ def run_fused(
                 tr_f,
                 tr_i,
                 errv,
+                out_legs,
                 max_ticks,
             )
             if status == st.ST_ERROR:
@@ -376,7 +421,7 @@ def run_fused(
                 return
 
     _in_threads(work, threads, shared)
-    return Outcome(out_f, out_i, threads, lanes, errors[0] if errors else None)
+    return Outcome(out_f, out_i, threads, lanes, errors[0] if errors else None, out_legs)
 
 
 def _in_threads(work: Callable[[], None], threads: int, shared: _Shared) -> None:
@@ -414,8 +459,11 @@ def run_batched(
     rows: RowsCallback | None,
     done: DoneCallback | None,
     max_ticks: int = MAX_TICKS,
+    legs: bool = False,
+    names: frozenset[str] | None = None,
 ) -> Outcome:
-    """Run every run of ``runs`` on the batched path: per step, ``kernels.before`` (compiled),
+    """Run every run of ``runs`` on the batched path (``legs``, ``names``: as
+    :func:`run_fused`): per step, ``kernels.before`` (compiled),
     ``command(tf, ti, gains, memory, m)`` (the controller, through the caller's adapter, on the
     lanes at a control update) and ``kernels.after`` (compiled).
 
@@ -424,12 +472,11 @@ def run_batched(
     ignored). Under a robot model with a control period it gets only the lanes at an update,
     gathered (their rows of ``tf``, ``ti``, gains and memory), and their memory is written back."""
     n = runs.n
-    out_f = np.full((n, st.N_OUT_F), np.nan)
-    out_i = np.zeros((n, st.N_OUT_I), np.int64)
+    out_f, out_i, out_legs = _outputs(runs, legs)
     geometry = runs.geometry()
     xy, seg_cos, seg_sin, _count = geometry
     L = lanes
-    fs, ints, mem, glane, dead, ctl, tf, ti = _lane_state(L, runs)
+    fs, ints, mem, glane, dead, ctl, tf, ti = _lane_state(L, runs, trace_level(names))
     ctl[st.CTL_Q_NEXT], ctl[st.CTL_Q_END] = 0, n
     order = np.arange(n, dtype=np.int64)
     done_buf = np.zeros(max(L, DONE_ROWS), np.int64)
@@ -438,7 +485,7 @@ def run_batched(
     tr_f = np.zeros((runs.trace_f, cap))
     tr_i = np.zeros((st.N_TRACE_I, cap), np.int64)
     errv = np.zeros(2)
-    output = _Output(rows, done, threading.Lock(), (out_f, out_i))
+    output = _Output(rows, done, threading.Lock(), (out_f, out_i, out_legs), names)
     queue_args = runs.queue_args()
     keys = _c(runs.keys, np.uint64)
     v = np.zeros(L + _PAD)
@@ -483,11 +530,12 @@ def run_batched(
             tr_f,
             tr_i,
             errv,
+            out_legs,
         )
         if status == st.ST_ERROR:
             lane = int(ctl[st.CTL_ERR_LANE])
             err = (int(ints[lane, st.RUN]), int(ints[lane, st.STEP]), errv[0], errv[1])
-            return Outcome(out_f, out_i, 1, L, err)
+            return Outcome(out_f, out_i, 1, L, err, out_legs)
         ticks += 1
         if done is not None and ctl[st.CTL_DONE_N] and ticks % max_ticks == 0:
             if tracing:
@@ -496,7 +544,7 @@ def run_batched(
     if tracing:
         output.flush(tr_f, tr_i, ctl)
     output.report(done_buf, ctl)
-    return Outcome(out_f, out_i, 1, L, None)
+    return Outcome(out_f, out_i, 1, L, None, out_legs)
 
 
 def _gathered_command(
@@ -611,4 +659,5 @@ def warm_batched(module: object) -> None:
         np.zeros((runs.trace_f, 0)),
         np.zeros((st.N_TRACE_I, 0), np.int64),
         np.zeros(2),
+        np.zeros((0, 1, st.N_LEG)),
     )

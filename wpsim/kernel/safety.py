@@ -175,7 +175,13 @@ def turn_of(seg_cos, seg_sin, p, last, j, side, along, length):
 @numba.njit(inline="always")
 def step(fs, ints, lane, xy, seg_cos, seg_sin, corridor):
     """The safety sums of the lane's current sample (the pose in ``fs[lane, X]``, ``Y``, before
-    the posture update; see the module docstring)."""
+    the posture update; see the module docstring).
+
+    Returns what the sample added, for the sums per leg and per turn of a logged sweep:
+    (d, stepped, d_prev, moved_outside, moved, turn, where): the distance d (mm); whether a
+    step ended at this sample (i > 0), the distance at its start (mm, added to the mean) and
+    whether it started outside the corridor, then its length (mm); the turn whose
+    neighbourhood holds the sample and where (+1 inside, −1 outside, 0 neither or d = 0)."""
     p = ints[lane, PROW]
     last = ints[lane, LAST]
     x = fs[lane, X]
@@ -198,20 +204,28 @@ def step(fs, ints, lane, xy, seg_cos, seg_sin, corridor):
     fs[lane, SF_XREF] = xr
     fs[lane, SF_YREF] = yr
     fs[lane, SF_MAX_D] = max(fs[lane, SF_MAX_D], d)
-    if ints[lane, STEP] > 0:  # the step from the previous sample
-        fs[lane, SF_SUM_D] += fs[lane, SF_D_PREV]
-        if fs[lane, SF_OUT_PREV] != 0.0:
+    stepped = ints[lane, STEP] > 0
+    d_prev = fs[lane, SF_D_PREV]
+    outside = stepped and fs[lane, SF_OUT_PREV] != 0.0
+    moved = 0.0
+    if stepped:  # the step from the previous sample
+        fs[lane, SF_SUM_D] += d_prev
+        if outside:
             mx = x - fs[lane, SF_X_PREV]
             my = y - fs[lane, SF_Y_PREV]
+            moved = math.sqrt(mx * mx + my * my)
             fs[lane, SF_OUT_N] += 1.0
-            fs[lane, SF_OUT_D] += math.sqrt(mx * mx + my * my)
+            fs[lane, SF_OUT_D] += moved
     fs[lane, SF_D_PREV] = d
     fs[lane, SF_OUT_PREV] = 1.0 if d > corridor else 0.0
     fs[lane, SF_X_PREV] = x
     fs[lane, SF_Y_PREV] = y
+    w = 0
+    where = 0
     if d > 0.0:
-        _w, where = turn_of(seg_cos, seg_sin, p, last, j, side, along, length)
+        w, where = turn_of(seg_cos, seg_sin, p, last, j, side, along, length)
         if where > 0:
             fs[lane, SF_CUT] = max(fs[lane, SF_CUT], d)
         elif where < 0:
             fs[lane, SF_OVER] = max(fs[lane, SF_OVER], d)
+    return d, stepped, d_prev, outside, moved, w, where

@@ -83,6 +83,34 @@ N_OUT_F = 15
 O_STEPS, O_ARRIVED, O_WAYPOINT = range(3)
 N_OUT_I = 3
 
+# Per-leg sums of a run (``out_legs[run, g, LG_*]``, float64; only when the caller asks for the
+# legs: a logged sweep). Row g is leg g, the samples whose active waypoint is g + 1: their
+# count, first and last step, Σ|T|, ΣT², max |T|, Σ|v − v_r|, Σ|ω_i − ω_{i−1}| (each sample's
+# difference to the one before it, across leg boundaries), the saturated samples, and the safety
+# metrics of :mod:`wpsim.kernel.safety` split by leg: max distance to the path, the sum over the
+# steps ending in the leg of the distance at their start, those steps that started outside the
+# corridor and their length. ``LG_CUT``/``LG_OVER`` of row w are the turn at waypoint w's
+# deepest corner cut and largest overshoot (over the samples in its neighbourhood, whatever
+# their active waypoint). Counts and steps are whole numbers stored as float64 (exact).
+(
+    LG_SAMPLES,
+    LG_FIRST,
+    LG_LAST,
+    LG_ABS_T,
+    LG_SQ_T,
+    LG_MAX_T,
+    LG_ABS_DV,
+    LG_EFFORT,
+    LG_SAT,
+    LG_MAX_D,
+    LG_SUM_D,
+    LG_OUT_N,
+    LG_OUT_D,
+    LG_CUT,
+    LG_OVER,
+) = range(15)
+N_LEG = 15
+
 # Parameters (``par``): robot, settings and derived constants.
 (
     P_DT,
@@ -107,7 +135,9 @@ N_OUT_I = 3
 N_PAR = 18
 
 # Trace buffer rows: floats (the raw heading; t, the wrapped heading and θ_e are derived from
-# these columns when the rows are handed to a sink, with numpy) and ints.
+# these columns when the rows are handed to a sink, with numpy) and ints. A sink that needs
+# fewer columns gets fewer rows written (``ctl[CTL_TRACE_LEVEL]``: ``TRACE_ALL``; ``TRACE_POSE``:
+# x, y, heading and T; ``TRACE_CROSS``: T alone), the int rows always.
 (
     T_X,
     T_Y,
@@ -132,8 +162,20 @@ RENORM_EVERY = 256
 # The kernels' control block ``ctl`` (int64): lanes, the run queue, buffer fill levels.
 # CTL_M: lanes [0, m) in use; CTL_DEAD: finished lanes among them; the queue is
 # queue[CTL_Q_NEXT:CTL_Q_END]; CTL_MORE: another chunk of runs may come (threads).
-CTL_M, CTL_DEAD, CTL_Q_NEXT, CTL_Q_END, CTL_MORE, CTL_TRACE_N, CTL_DONE_N, CTL_ERR_LANE = range(8)
-N_CTL = 8
+# CTL_TRACE_LEVEL: the trace rows written (TRACE_ALL, TRACE_POSE, TRACE_CROSS).
+(
+    CTL_M,
+    CTL_DEAD,
+    CTL_Q_NEXT,
+    CTL_Q_END,
+    CTL_MORE,
+    CTL_TRACE_N,
+    CTL_DONE_N,
+    CTL_ERR_LANE,
+    CTL_TRACE_LEVEL,
+) = range(9)
+N_CTL = 9
+TRACE_ALL, TRACE_POSE, TRACE_CROSS = range(3)
 # Why a kernel returned to Python.
 ST_IDLE = 0  # no lane running and no run left in its queue
 ST_NEED_WORK = 1  # lanes finished, its queue empty, but more runs wait elsewhere (CTL_MORE)

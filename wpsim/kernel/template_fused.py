@@ -79,15 +79,18 @@ def run(
     tr_f,
     tr_i,
     errv,
+    out_legs,
     max_ticks,
 ):
     """Step the lanes until something needs Python (the ``ST_*`` codes of
     :mod:`wpsim.kernel.stages`); all state lives in the arrays, so the next call resumes.
 
     ``queue_args`` = (prow, x0, y0, th0, c0, s0, nlim), the runs' inputs; ``geometry`` = (xy,
-    seg_cos, seg_sin, count), the padded polylines (:class:`wpsim.kernel.engine.Runs`)."""
+    seg_cos, seg_sin, count), the padded polylines (:class:`wpsim.kernel.engine.Runs`);
+    ``out_legs`` the runs' per-leg sums (``LG_*`` of :mod:`wpsim.kernel.stages`), or no rows."""
     xy, seg_cos, seg_sin, _count = geometry
     tracing = tr_f.shape[1] > 0
+    logged = tracing or out_legs.shape[0] > 0
     ticks = 0
     if ctl[st.CTL_Q_NEXT] < ctl[st.CTL_Q_END]:
         ctl[st.CTL_DEAD] = lanes.refill(
@@ -110,44 +113,16 @@ def run(
         if ctl[st.CTL_DONE_N] + m > done.shape[0]:
             return st.ST_DONE_FULL
         control(fs, ints, mem, glane, dead, m, xy, seg_cos, seg_sin, par, rpar, keys, lopt, law_id)
-        if tracing:
-            n_dead = lanes.act_traced(
-                fs,
-                ints,
-                dead,
-                ctl,
-                m,
-                xy,
-                seg_cos,
-                seg_sin,
-                par,
-                rpar,
-                out_f,
-                out_i,
-                done,
-                tr_f,
-                tr_i,
-                errv,
-            )
+        if logged:
+            n_dead = lanes.act(
+                fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done,
+                tr_f, tr_i, errv, out_legs,
+            )  # fmt: skip
         else:
-            n_dead = lanes.act_plain(
-                fs,
-                ints,
-                dead,
-                ctl,
-                m,
-                xy,
-                seg_cos,
-                seg_sin,
-                par,
-                rpar,
-                out_f,
-                out_i,
-                done,
-                tr_f,
-                tr_i,
-                errv,
-            )
+            n_dead = lanes.act(
+                fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done,
+                None, None, errv, None,
+            )  # fmt: skip
         if n_dead < 0:
             return st.ST_ERROR
         lanes.advance(fs, ints, dead, m, par, rpar, keys)

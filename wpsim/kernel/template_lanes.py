@@ -16,9 +16,10 @@ A. **control** (:func:`control_inputs`, then the law): at a control update, the 
    selector (eq. 11), the errors (eq. 3, 4, 9, 10), then the law's command. The law is called
    by the fused kernel (:mod:`wpsim.kernel.template_fused`, the law compiled in) or, for a
    batched controller, from Python between :func:`before` and :func:`after`;
-B. **actuation and accounting** (:func:`act_plain`, :func:`act_traced`): at a control update the
+B. **actuation and accounting** (:func:`act`): at a control update the
    soft limits, eq. 7 and the wheel clip (and the latency FIFO); every step the actuators, eq. 5,
-   the metric sums and the safety metrics on the true pose, the trace row, the end of a run;
+   the metric sums and the safety metrics on the true pose, and for a logged simulation the
+   per-leg sums and the trace row; the end of a run;
 C. **integration** (:func:`advance`): the posture update (eq. 2) of the lanes still running, and
    the encoders.
 
@@ -265,13 +266,23 @@ def actuate(fs, ints, lane, apar):
 
 
 @numba.njit(inline="always")
-def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d, cross, odo):
-    """Write the lane's trace row ``n`` (rows :data:`wpsim.kernel.stages.T_X` …)."""
+def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d, cross, odo, level):
+    """Write the lane's trace row ``n`` (rows :data:`wpsim.kernel.stages.T_X` …): the int rows,
+    and the float rows of ``level`` (``TRACE_ALL``, ``TRACE_POSE``: x, y, θ and T,
+    ``TRACE_CROSS``: T)."""
+    tr_i[st.T_RUN, n] = ints[lane, st.RUN]
+    tr_i[st.T_STEP, n] = step
+    tr_i[st.T_WAYPOINT, n] = ints[lane, st.K]
+    tr_f[st.T_CROSS, n] = cross
+    if level == st.TRACE_CROSS:
+        return
     x = fs[lane, st.X]
     y = fs[lane, st.Y]
     tr_f[st.T_X, n] = x
     tr_f[st.T_Y, n] = y
     tr_f[st.T_TH, n] = fs[lane, st.TH]
+    if level == st.TRACE_POSE:
+        return
     tr_f[st.T_V_CMD, n] = fs[lane, st.U_V]
     tr_f[st.T_W_CMD, n] = fs[lane, st.U_W]
     tr_f[st.T_V, n] = v
@@ -280,7 +291,6 @@ def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d,
     tr_f[st.T_WL, n] = wl_c
     tr_f[st.T_XE, n] = fs[lane, st.U_XE]
     tr_f[st.T_YE, n] = fs[lane, st.U_YE]
-    tr_f[st.T_CROSS, n] = cross
     if REAL:
         tr_f[st.T_WRD, n] = wr_d
         tr_f[st.T_WLD, n] = wl_d
@@ -292,13 +302,43 @@ def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d,
             tr_f[st.T_XH, n] = x
             tr_f[st.T_YH, n] = y
             tr_f[st.T_THH, n] = fs[lane, st.TH]
-    tr_i[st.T_RUN, n] = ints[lane, st.RUN]
-    tr_i[st.T_STEP, n] = step
-    tr_i[st.T_WAYPOINT, n] = ints[lane, st.K]
 
 
 @numba.njit(inline="always")
-def _act(
+def leg_sample(out_legs, r, g, step, a, cross, v, dw, v_r, saturated, safe):
+    """Add the lane's sample to row g of its run's per-leg sums (``out_legs[r]``, the
+    ``LG_*`` columns of :mod:`wpsim.kernel.stages`): |T| = ``a``, T, v, |ω − ω_prev| = ``dw``
+    (from the second sample on), and ``safe``, what :func:`wpsim.kernel.safety.step` returned
+    (the turn's maxima go to row ``turn``). The same values, added in the same order, as the
+    run's sums."""
+    d, stepped, d_prev, outside, moved, turn, where = safe
+    n = out_legs[r, g, st.LG_SAMPLES]
+    if n == 0.0:
+        out_legs[r, g, st.LG_FIRST] = step
+    out_legs[r, g, st.LG_SAMPLES] = n + 1.0
+    out_legs[r, g, st.LG_LAST] = step
+    out_legs[r, g, st.LG_ABS_T] += a
+    out_legs[r, g, st.LG_SQ_T] += cross * cross
+    out_legs[r, g, st.LG_MAX_T] = max(out_legs[r, g, st.LG_MAX_T], a)
+    out_legs[r, g, st.LG_ABS_DV] += abs(v - v_r)
+    if step > 0:
+        out_legs[r, g, st.LG_EFFORT] += dw
+    if saturated:
+        out_legs[r, g, st.LG_SAT] += 1.0
+    out_legs[r, g, st.LG_MAX_D] = max(out_legs[r, g, st.LG_MAX_D], d)
+    if stepped:
+        out_legs[r, g, st.LG_SUM_D] += d_prev
+        if outside:
+            out_legs[r, g, st.LG_OUT_N] += 1.0
+            out_legs[r, g, st.LG_OUT_D] += moved
+    if where > 0:
+        out_legs[r, turn, st.LG_CUT] = max(out_legs[r, turn, st.LG_CUT], d)
+    elif where < 0:
+        out_legs[r, turn, st.LG_OVER] = max(out_legs[r, turn, st.LG_OVER], d)
+
+
+@numba.njit(cache=True, nogil=True, _nrt=False)
+def act(
     fs,
     ints,
     dead,
@@ -315,15 +355,29 @@ def _act(
     tr_f,
     tr_i,
     errv,
-    tracing,
+    out_legs,
 ):
     """Phase B of lanes [0, m): the lanes finished after it, or −1 for a non-finite command
-    (lane in ``ctl[CTL_ERR_LANE]``, the command in ``errv``)."""
+    (lane in ``ctl[CTL_ERR_LANE]``, the command in ``errv``).
+
+    ``tr_f``, ``tr_i`` and ``out_legs`` are arrays for a logged simulation (the trace rows, at
+    ``ctl[CTL_TRACE_LEVEL]``, when the trace buffer has columns; the per-leg sums when
+    ``out_legs`` has rows) and None otherwise: numba compiles one specialisation of each kind,
+    and prunes the code of the arguments that are None before compiling the other (so the
+    unlogged phase B, what plain simulations run, is the shortest loop body and costs no
+    compile time for the logging)."""
     v_r = par[st.P_V_R]
     corridor = par[st.P_CORRIDOR]
     with_safety = par[st.P_SAFETY] != 0.0
     odo = rpar[st.R_ODO] != 0.0
     apar = actuation_parameters(par, rpar)
+    tracing = False
+    legs = False
+    if tr_f is not None:
+        tracing = tr_f.shape[1] > 0
+    if out_legs is not None:
+        legs = out_legs.shape[0] > 0
+    level = ctl[st.CTL_TRACE_LEVEL]
     tr_n = ctl[st.CTL_TRACE_N]
     done_n = ctl[st.CTL_DONE_N]
     n_dead = 0
@@ -347,12 +401,34 @@ def _act(
         cross = fs[lane, st.CPHI] * (fs[lane, st.WY] - y) - fs[lane, st.SPHI] * (
             fs[lane, st.WX] - x
         )
+        dw = abs(w - fs[lane, st.W_PREV])  # (read by the per-leg sums only)
         st.accumulate(fs, lane, step, cross, v, w, v_r, saturated)
+        safe = (0.0, False, 0.0, False, 0.0, 0, 0)
         if with_safety:
-            safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
-        if tracing:
+            safe = safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
+        if out_legs is not None and legs:
+            leg_sample(
+                out_legs, ints[lane, st.RUN], ints[lane, st.K] - 1, step, abs(cross), cross, v,
+                dw, v_r, saturated, safe,
+            )  # fmt: skip
+        if tr_f is not None and tracing:
             trace_row(
-                tr_f, tr_i, tr_n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d, cross, odo
+                tr_f,
+                tr_i,
+                tr_n,
+                fs,
+                ints,
+                lane,
+                step,
+                v,
+                w,
+                wr_c,
+                wl_c,
+                wr_d,
+                wl_d,
+                cross,
+                odo,
+                level,
             )
             tr_n += 1
         # end of run: arrived (the robot believes it has), or the step limit
@@ -369,58 +445,6 @@ def _act(
     ctl[st.CTL_TRACE_N] = tr_n
     ctl[st.CTL_DONE_N] = done_n
     return n_dead
-
-
-@numba.njit(cache=True, nogil=True, _nrt=False)
-def act_plain(
-    fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, tr_f, tr_i, errv
-):
-    """Phase B without a trace (its code compiled out)."""
-    return _act(
-        fs,
-        ints,
-        dead,
-        ctl,
-        m,
-        xy,
-        seg_cos,
-        seg_sin,
-        par,
-        rpar,
-        out_f,
-        out_i,
-        done,
-        tr_f,
-        tr_i,
-        errv,
-        False,
-    )
-
-
-@numba.njit(cache=True, nogil=True, _nrt=False)
-def act_traced(
-    fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, tr_f, tr_i, errv
-):
-    """Phase B, writing a trace row per running lane."""
-    return _act(
-        fs,
-        ints,
-        dead,
-        ctl,
-        m,
-        xy,
-        seg_cos,
-        seg_sin,
-        par,
-        rpar,
-        out_f,
-        out_i,
-        done,
-        tr_f,
-        tr_i,
-        errv,
-        True,
-    )
 
 
 @numba.njit(inline="always")
@@ -645,6 +669,7 @@ def after(
     tr_f,
     tr_i,
     errv,
+    out_legs,
 ):
     """Phases B and C of lanes [0, m) with the batched controller's commands (v_cmd, w_cmd) of
     the lanes at a control update, then refill and compaction. Returns ``ST_ERROR`` for a
@@ -656,44 +681,16 @@ def after(
             fs[lane, st.U_V] = v_cmd[lane]
             fs[lane, st.U_W] = w_cmd[lane]
     xy, seg_cos, seg_sin, _count = geometry
-    if tr_f.shape[1] > 0:
-        n_dead = act_traced(
-            fs,
-            ints,
-            dead,
-            ctl,
-            m,
-            xy,
-            seg_cos,
-            seg_sin,
-            par,
-            rpar,
-            out_f,
-            out_i,
-            done,
-            tr_f,
-            tr_i,
-            errv,
-        )
+    if tr_f.shape[1] > 0 or out_legs.shape[0] > 0:  # logged
+        n_dead = act(
+            fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, tr_f,
+            tr_i, errv, out_legs,
+        )  # fmt: skip
     else:
-        n_dead = act_plain(
-            fs,
-            ints,
-            dead,
-            ctl,
-            m,
-            xy,
-            seg_cos,
-            seg_sin,
-            par,
-            rpar,
-            out_f,
-            out_i,
-            done,
-            tr_f,
-            tr_i,
-            errv,
-        )
+        n_dead = act(
+            fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, None,
+            None, errv, None,
+        )  # fmt: skip
     if n_dead < 0:
         return st.ST_ERROR
     advance(fs, ints, dead, m, par, rpar, keys)

@@ -110,6 +110,36 @@ def split_steps(order, seg_key, seg_start, step, stride):
     return keys, starts
 
 
+@numba.njit(cache=True, nogil=True)
+def row_ticks(run, step, start_tick, latest):
+    """The kernel tick of each of a hand-over's rows (run ``run[i]``, a lane of the batch, at
+    step ``step[i]``; in the kernel's order), as :class:`wpsim.logs.writer.BatchSink` derives
+    it: a run seen before is at its start tick plus its step; a run's first row is placed at
+    the latest tick of the rows before it in this hand-over of runs seen before (``latest``,
+    the latest tick of every earlier hand-over, if later), which sets its start tick
+    (``start_tick``, −1 for a run not seen yet; updated). Returns (ticks, the latest tick now)."""
+    n = run.shape[0]
+    ticks = np.empty(n, np.int64)
+    fresh = np.zeros(start_tick.shape[0], np.bool_)
+    known = latest
+    top = latest
+    for i in range(n):
+        r = run[i]
+        s = start_tick[r]
+        if s < 0:  # the run's first row: a new run
+            s = known - step[i]
+            start_tick[r] = s
+            fresh[r] = True
+            t = s + step[i]
+        else:
+            t = s + step[i]
+            if not fresh[r]:
+                known = max(known, t)
+        ticks[i] = t
+        top = max(top, t)
+    return ticks, top
+
+
 # --------------------------------------------------------------------------- trace columns
 
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from wpsim._types import I64
 from wpsim.kernel.safety import DEFAULT_CORRIDOR
-from wpsim.legs import ClosedLegs, LegStatistics
+from wpsim.legs import ClosedLegs, LegHistograms, LegStatistics, leg_columns
 from wpsim.logs import codec, foxglove, schemas
 from wpsim.logs import protobuf as pb
 from wpsim.logs.mcapio import CHUNK_SIZE, ZSTD_LEVEL, McapWriter, SerialWorker
@@ -136,6 +136,13 @@ class BatchSink:
     thread (:class:`SweepLog`), in call order, while the simulation goes on. ``rows`` counts
     the robot-steps recorded and ``running`` the rows of the last call, which a progress display
     can read.
+
+    The legs' statistics come from one of two places. With ``kernel_legs`` (a sweep: the
+    simulator computes each run's per-leg sums as it steps, ``wpsim.sim.simulate(legs=...)``,
+    and :meth:`complete` gets them), the rows only feed the |T| histograms, the trace and the
+    poses, and :attr:`trace_fields` names the few columns that takes. Otherwise (rows made by
+    hand) every statistic is measured on the rows (:class:`wpsim.legs.LegStatistics`), the same
+    numbers bit for bit.
     """
 
     def __init__(
@@ -146,6 +153,7 @@ class BatchSink:
         dt: float,
         pose_every: int,
         pose_channel: int | None,
+        kernel_legs: bool = False,
     ) -> None:
         self._log = log
         self.batch = int(batch)
@@ -161,15 +169,21 @@ class BatchSink:
         self._pose_channel = pose_channel
         self._poses = foxglove.PoseEncoder(n) if pose_every else None
         self._pending: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._legs = LegStatistics(
-            [
-                np.column_stack([np.asarray(i["waypoints_x"]), np.asarray(i["waypoints_y"])])
-                for i in infos
-            ],
-            robot_parameters(infos[0]),
-            ideal=self._model == schemas.IDEAL,
-            corridor=float(infos[0].get("corridor", DEFAULT_CORRIDOR)),  # type: ignore[arg-type]
-        )
+        self.kernel_legs = bool(kernel_legs)
+        self._legs: LegStatistics | None = None
+        self._hist: LegHistograms | None = None
+        if self.kernel_legs:
+            self._hist = LegHistograms(n)
+        else:
+            self._legs = LegStatistics(
+                [
+                    np.column_stack([np.asarray(i["waypoints_x"]), np.asarray(i["waypoints_y"])])
+                    for i in infos
+                ],
+                robot_parameters(infos[0]),
+                ideal=self._model == schemas.IDEAL,
+                corridor=float(infos[0].get("corridor", DEFAULT_CORRIDOR)),  # type: ignore[arg-type]
+            )
         self._closed = ClosedLegs()
         self.rows = 0
         self.lanes = n
@@ -179,6 +193,18 @@ class BatchSink:
             self._kept = None
         else:
             self._kept = set(_KEPT) | ({"x_e", "y_e"} if self._stride > 1 else set())
+        #: The trace fields this sink reads (:class:`wpsim.sim.TraceSink`), None for all.
+        self.trace_fields: frozenset[str] | None = None
+        if self.kernel_legs:
+            wanted = {"cross_track"}  # the legs' |T| histograms
+            if self._pose_every:
+                wanted |= {"x", "y", "heading"}
+            if self._stride:
+                if self._kept is None:
+                    wanted |= set(schemas.FLOAT_COLUMNS) | set(schemas.MODEL_COLUMNS["realistic"])
+                else:
+                    wanted |= self._kept
+            self.trace_fields = frozenset(wanted - {"waypoint", "t"})
 
     # -- the clock
     def _ticks(self, run: I64, step: I64, given: np.ndarray | None) -> I64:
@@ -218,7 +244,12 @@ class BatchSink:
             name: np.array(value, copy=True)
             for name, value in fields.items()
             if name != "t"
-            and (self._kept is None or name in self._kept or name not in schemas.FLOAT_COLUMNS)
+            and (
+                self._kept is None
+                or name in self._kept
+                or name not in schemas.FLOAT_COLUMNS
+                or (self.kernel_legs and name == "cross_track")
+            )
         }
         self._log._submit(
             self._rows,
@@ -229,17 +260,26 @@ class BatchSink:
 
     def _rows(self, run: I64, step: I64, fields: dict[str, np.ndarray]) -> None:
         """(On the log thread.) Encode one hand-over of rows."""
-        ticks = self._ticks(run, step, fields.pop("tick", None))
+        given = fields.pop("tick", None)
+        if given is None:
+            ticks, self._tick = codec.row_ticks(run, step, self._start_tick, self._tick)
+        else:
+            ticks = self._ticks(run, step, given)
         self._flush_poses(below=int(ticks.min()))
-        order, seg_lane, seg_start = codec.group_by_key(run)
+        groups = None
         if self._stride:
             # trace blocks and poses in chunks of their own: a reader of either skips the other
+            groups = codec.group_by_key(run)
             self._log._writer.close_chunk()
-            self._write_trace(run, step, ticks, fields, (order, seg_lane, seg_start))
+            self._write_trace(run, step, ticks, fields, groups)
             self._log._writer.close_chunk()
-        self._closed.add(
-            self._legs.add(order, seg_lane, seg_start, self._run_ids[seg_lane], step, fields)
-        )
+        if self._hist is not None:
+            self._hist.add(run, fields["waypoint"], fields["cross_track"])
+        else:
+            order, seg_lane, seg_start = codec.group_by_key(run) if groups is None else groups
+            self._closed.add(
+                self._legs.add(order, seg_lane, seg_start, self._run_ids[seg_lane], step, fields)  # type: ignore[union-attr]
+            )
         if self._poses is not None:
             self._add_poses(ticks, fields)
 
@@ -329,20 +369,34 @@ class BatchSink:
         self._log._emit(self._pose_channel, t, [data])  # type: ignore[arg-type]
 
     # -- completions
-    def complete(self, index: I64, metrics: RunMetrics) -> None:
+    def complete(self, index: I64, metrics: RunMetrics, legs: np.ndarray | None = None) -> None:
         """Log runs that have completed (``index``: their lanes in the batch; ``metrics``:
         theirs, in that order): their last legs, then their metrics, after every trace row
         so far; once written, a kill leaves those runs complete in the file. It fits
         :func:`wpsim.sim.simulate`'s ``on_complete``. :meth:`SweepLog.end_batch` then logs only
-        the runs not completed here."""
+        the runs not completed here. With ``kernel_legs``, ``legs`` are the runs' per-leg sums
+        ((R, M, N_LEG), :data:`wpsim.sim.LegsCallback`)."""
         index = np.array(index, dtype=np.int64, copy=True)
+        if self.kernel_legs and legs is None:
+            raise ValueError(f"batch {self.batch}: completed runs without their per-leg sums")
         self._completed[index] = True
-        self._log._submit(self._complete, index, metrics)
+        self._log._submit(self._complete, index, metrics, legs)
 
-    def _complete(self, index: I64, metrics: RunMetrics) -> None:
-        closed, safety = self._legs.close(index, self._run_ids[index])
-        self._closed.add(closed)
-        legs = self._closed.take(self._run_ids[index], safety)
+    def _complete(self, index: I64, metrics: RunMetrics, sums: np.ndarray | None) -> None:
+        run_ids = self._run_ids[index]
+        if self._hist is not None:
+            sizes, bins, counts = self._hist.take(index)
+            cols, extra = leg_columns(run_ids, sums)  # type: ignore[arg-type]
+            if sizes.shape[0] != cols["run"].shape[0]:
+                raise ValueError(
+                    f"batch {self.batch}: {cols['run'].shape[0]} legs but {sizes.shape[0]} "
+                    "histograms (rows missing?)"
+                )
+            legs = (cols, sizes, bins, counts, extra) if sizes.shape[0] else None
+        else:
+            closed, safety = self._legs.close(index, run_ids)  # type: ignore[union-attr]
+            self._closed.add(closed)
+            legs = self._closed.take(run_ids, safety)
         self._log._writer.close_chunk()  # legs, then metrics: small chunks of their own
         if legs is not None:
             data = schemas.encode_legs(*legs)
@@ -500,6 +554,7 @@ class SweepLog:
         *,
         controller: str,
         dt: float,
+        kernel_legs: bool = False,
     ) -> BatchSink:
         """Log a batch's runs and return the trace sink for its simulation.
 
@@ -510,6 +565,8 @@ class SweepLog:
                 be the same for every run of the batch.
             controller: the batch's controller name (colors the Foxglove lines).
             dt: time step, s.
+            kernel_legs: the simulator hands over each run's per-leg sums with its completion
+                (:meth:`BatchSink.complete`); else they are measured on the rows.
         """
         if batch in self._batches:
             raise ValueError(f"batch {batch} was already logged")
@@ -524,7 +581,7 @@ class SweepLog:
             if info["lane"] != lane or info["batch"] != batch:
                 raise ValueError(f"run {info['run']}: lane/batch do not match its position")
         pose_every = max(1, round(1.0 / (self._pose_rate * dt))) if self._pose_rate > 0 else 0
-        sink = BatchSink(self, batch, runs, dt, pose_every, None)
+        sink = BatchSink(self, batch, runs, dt, pose_every, None, kernel_legs)
         self._runs_logged += len(runs)
         self._submit(self._begin, sink, list(runs), controller, dt)
         return sink
@@ -586,6 +643,10 @@ class SweepLog:
         sink.close()
         rest = np.flatnonzero(~sink._completed)
         if rest.size:
+            if sink.kernel_legs:
+                raise ValueError(
+                    f"batch {sink.batch}: {rest.size} runs were not completed with their legs"
+                )
             sink.complete(rest, metrics.take(rest))
         self._submit(self._writer.close_chunk)
         self._drain()

@@ -35,6 +35,11 @@ if TYPE_CHECKING:
 
 __all__ = ["ShardDone", "ShardTask", "SweepResult", "run_shard", "run_sweep", "simulate_batch"]
 
+#: Where a sweep's per-leg statistics come from: the simulator's kernel, which sums them as it
+#: steps (True), or the log, which measures them on every trace row (False: the reference the
+#: tests compare with, ``tests/test_legs.py``; the same bytes, at several times the cost).
+KERNEL_LEGS = True
+
 
 @dataclass(frozen=True, slots=True)
 class SweepResult:
@@ -56,9 +61,10 @@ class SweepResult:
 
 class _Feed:
     """Streams one batch to its log and to the progress display: the trace rows to the log's
-    sink (if the log wants them) and every run that completes to the log at once (its metrics
+    sink and every run that completes, with its per-leg sums, to the log at once (its metrics
     message: crash safety) and to the progress counts. Fits :func:`wpsim.sim.simulate`'s
-    ``trace=`` block-sink protocol (``record_rows``) and its ``on_complete``."""
+    ``trace=`` block-sink protocol (``record_rows``, ``trace_fields``), its ``legs`` and its
+    ``on_complete``."""
 
     def __init__(
         self,
@@ -66,22 +72,25 @@ class _Feed:
         progress: Progress,
         runs_before: int,
         steps_before: int,
-        rows: bool,
     ) -> None:
         self._sink = sink
         self._p = progress
         self._runs_before = runs_before
         self._steps_before = steps_before
-        self._rows = rows
+        self.trace_fields = sink.trace_fields
+        self._legs: np.ndarray | None = None
         self.done = 0
         self.steps = 0
 
     def record_rows(self, run: np.ndarray, step: np.ndarray, fields: dict[str, np.ndarray]) -> None:
-        if self._rows:
-            self._sink.record_rows(run, step, fields)
+        self._sink.record_rows(run, step, fields)
+
+    def legs(self, index: np.ndarray, legs: np.ndarray) -> None:
+        self._legs = legs
 
     def complete(self, index: np.ndarray, metrics: RunMetrics) -> None:
-        self._sink.complete(index, metrics)
+        legs, self._legs = self._legs, None
+        self._sink.complete(index, metrics, legs)
         self.done += len(index)
         self.steps += int((metrics.steps + 1).sum())
         self._p.update(self._runs_before + self.done, self._steps_before + self.steps)
@@ -119,9 +128,9 @@ def simulate_batch(
         _run_info(r, b, lane, ctrl, settings, robot, heading[lane], t_max[lane])
         for lane, r in enumerate(group)
     ]
-    sink = log.begin_batch(b, infos, controller=ctrl.name, dt=dt)
-    # the rows feed the trace, the poses and the per-leg statistics (always logged)
-    feed = _Feed(sink, progress, runs_before, steps_before, True)
+    sink = log.begin_batch(b, infos, controller=ctrl.name, dt=dt, kernel_legs=KERNEL_LEGS)
+    # the rows feed the trace, the poses and the legs' |T| histograms (always logged)
+    feed = _Feed(sink, progress, runs_before, steps_before)
     lanes = kernel.FUSED_LANES if compiled_law(ctrl) is not None else kernel.BATCHED_LANES
     result = simulate(
         polys,
@@ -134,6 +143,7 @@ def simulate_batch(
         lanes=lanes,
         threads=SIM_THREADS,
         on_complete=feed.complete,
+        legs=feed.legs if KERNEL_LEGS else False,
         robot_model=group[0].robot_model,
         noise_ids=[r.run for r in group],  # a run's noise is its own, whatever its batch
     )

@@ -1,0 +1,172 @@
+"""Issue 23: the per-leg statistics of a sweep computed in the kernel, as it computes the run
+sums, equal those measured on the trace rows (what the log did before), bit for bit; the log's
+bytes do not depend on which of the two computes them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as hst
+
+from wpsim import controllers, paths
+from wpsim.kernel import stages as st
+from wpsim.kernel.engine import parameters
+from wpsim.legs import ClosedLegs, LegStatistics, leg_columns
+from wpsim.logs import codec
+from wpsim.robot import PAPER
+from wpsim.sim import SimSettings, simulate
+from wpsim.sweep import SweepConfig, run_sweep
+from wpsim.sweep import run as sweep_run
+
+
+def _row_legs(res, polys, model: str, settings: SimSettings) -> tuple:
+    """The LegSummaries columns of a simulation measured on its trace rows (the log's way)."""
+    tr = res.trace
+    par = parameters(PAPER, settings.dt, settings.tolerance, settings.integrator == "exact")
+    stats = LegStatistics(
+        [p.waypoints for p in polys], par, ideal=model == "ideal", corridor=settings.corridor
+    )
+    closed = ClosedLegs()
+    order, seg_lane, seg_start = codec.group_by_key(tr.robot)
+    closed.add(stats.add(order, seg_lane, seg_start, seg_lane, tr.step, dict(tr.columns)))
+    lanes = np.arange(len(polys))
+    legs, safety = stats.close(lanes, lanes)
+    closed.add(legs)
+    cols, _sizes, _bins, _counts, extra = closed.take(lanes, safety)
+    return cols, extra
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    return a.shape == b.shape and bool((a.view(np.uint64) == b.view(np.uint64)).all())
+
+
+@pytest.mark.parametrize("robot_model", ["ideal", "realistic"])
+@pytest.mark.parametrize("integrator", ["euler", "exact"])
+def test_kernel_legs_equal_the_rows_bit_for_bit(robot_model: str, integrator: str) -> None:
+    polys = [*paths.paper_scenarios(), *paths.random_polylines(8, np.random.default_rng(23))]
+    settings = SimSettings(t_max=25.0, integrator=integrator)
+    for name in controllers.available():
+        res = simulate(
+            polys,
+            controllers.get(name),
+            settings=settings,
+            trace=True,
+            legs=True,
+            robot_model=robot_model,
+        )
+        assert res.legs is not None
+        assert res.legs.shape == (len(polys), max(p.n_waypoints for p in polys), st.N_LEG)
+        want_cols, want_extra = _row_legs(res, polys, robot_model, settings)
+        cols, extra = leg_columns(np.arange(len(polys)), res.legs)
+        assert set(cols) == set(want_cols)
+        assert set(extra) == set(want_extra)
+        for key in cols:
+            assert _same_bits(cols[key], want_cols[key]), (name, key)
+        for key in extra:
+            assert _same_bits(extra[key], want_extra[key]), (name, key)
+        # the legs partition the run: their samples add up to its samples
+        per_run = res.legs[:, :, st.LG_SAMPLES].sum(axis=1)
+        assert (per_run == res.run.steps + 1).all()
+
+
+def test_legs_streamed_equal_legs_kept() -> None:
+    polys = paths.random_polylines(30, np.random.default_rng(2))
+    kept = simulate(polys, controllers.get("new"), legs=True)
+    got: dict[int, np.ndarray] = {}
+
+    def receive(robots: np.ndarray, legs: np.ndarray) -> None:
+        for r, leg in zip(robots.tolist(), legs, strict=True):
+            got[r] = leg
+
+    done: list[int] = []
+    simulate(
+        polys,
+        controllers.get("new"),
+        legs=receive,
+        lanes=4,
+        on_complete=lambda r, _m: done.extend(r.tolist()),
+        report_every=16,
+    )
+    assert sorted(got) == sorted(done) == list(range(30))
+    assert kept.legs is not None
+    assert np.array_equal(np.stack([got[r] for r in range(30)]), kept.legs)
+
+
+CASES = {
+    "full": {"controllers": ("new", "pure_pursuit"), "batch_size": 7},
+    "every": {"controllers": ("new", "rpp"), "trace": "every:5"},
+    "none": {"controllers": ("stanley",), "trace": "none"},
+    "none-no-poses": {"controllers": ("new",), "trace": "none", "pose_rate": 0.0},
+    "realistic": {"controllers": ("standard",), "robot_models": ("ideal", "realistic")},
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_a_logs_bytes_do_not_depend_on_who_computes_the_legs(
+    tmp_path: Path, case: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cfg = SweepConfig(
+        name=case,
+        scenarios=("turn-135", "random"),
+        seeds=range(8),
+        t_max=12.0,
+        **CASES[case],  # type: ignore[arg-type]
+    )
+    meta = {"git_commit": "test", "git_dirty": "test"}
+    kernel = run_sweep(cfg, tmp_path / "kernel.mcap", metadata=meta)
+    monkeypatch.setattr(sweep_run, "KERNEL_LEGS", False)
+    rows = run_sweep(cfg, tmp_path / "rows.mcap", metadata=meta)
+    assert Path(kernel.path).read_bytes() == Path(rows.path).read_bytes()
+
+
+def _ticks_numpy(start_tick: np.ndarray, tick: int, run: np.ndarray, step: np.ndarray):
+    """The hand-over clock as the log computed it with numpy before issue 23."""
+    start = start_tick[run]
+    new = start < 0
+    if new.any():
+        known = np.where(new, -1, start + step)
+        latest = np.maximum.accumulate(np.maximum(known, tick))
+        lanes, first = np.unique(run[new], return_index=True)
+        idx = np.flatnonzero(new)[first]
+        start_tick[lanes] = latest[idx] - step[idx]
+    ticks = start_tick[run] + step
+    return ticks, max(tick, int(ticks.max()))
+
+
+@given(hst.integers(0, 2**32 - 1), hst.integers(1, 12), hst.integers(1, 6))
+def test_row_ticks_equal_the_numpy_clock(seed: int, lanes: int, handovers: int) -> None:
+    """Continuous batching's rows (lanes in order within a tick, runs starting in refilled
+    lanes), cut into hand-overs: the compiled clock gives every row the tick the numpy one did."""
+    rng = np.random.default_rng(seed)
+    n_runs = lanes * 4
+    length = rng.integers(1, 30, n_runs)
+    queue = list(range(n_runs))
+    lane_run = [queue.pop(0) for _ in range(lanes)]
+    lane_step = [0] * lanes
+    rows: list[tuple[int, int]] = []
+    while any(r is not None for r in lane_run):
+        for j in range(lanes):
+            r = lane_run[j]
+            if r is None:
+                continue
+            rows.append((r, lane_step[j]))
+            lane_step[j] += 1
+            if lane_step[j] == length[r]:
+                lane_run[j] = queue.pop(0) if queue else None
+                lane_step[j] = 0
+    run = np.array([r for r, _ in rows], np.int64)
+    step = np.array([s for _, s in rows], np.int64)
+    cuts = np.sort(rng.choice(np.arange(1, len(rows)), min(handovers, len(rows) - 1), False))
+    a, b = np.full(n_runs, -1, np.int64), np.full(n_runs, -1, np.int64)
+    ta = tb = 0
+    for part in np.split(np.arange(len(rows)), cuts):
+        want, ta = _ticks_numpy(a, ta, run[part], step[part])
+        got, tb = codec.row_ticks(run[part], step[part], b, tb)
+        assert np.array_equal(got, want)
+        assert ta == tb
+    assert np.array_equal(a, b)
