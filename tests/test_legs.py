@@ -1,12 +1,14 @@
 """Issue 23: the per-leg statistics of a sweep computed in the kernel, as it computes the run
-sums, equal those measured on the trace rows (what the log did before), bit for bit; the log's
-bytes do not depend on which of the two computes them."""
+sums (and the |T| histograms from the bins the kernel keeps of every sample), equal those
+measured on the trace rows (what the log did before), bit for bit; a log's content does not
+depend on which of the two computes them, and its time line is the kernel's own clock."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+import polars as pl
 import pytest
 from hypothesis import given
 from hypothesis import strategies as hst
@@ -14,16 +16,17 @@ from hypothesis import strategies as hst
 from wpsim import controllers, paths
 from wpsim.kernel import stages as st
 from wpsim.kernel.engine import parameters
-from wpsim.legs import ClosedLegs, LegStatistics, leg_columns
+from wpsim.legs import ClosedLegs, LegStatistics, leg_columns, leg_histograms
 from wpsim.logs import codec
 from wpsim.robot import PAPER
-from wpsim.sim import SimSettings, simulate
+from wpsim.sim import LegHandover, SimSettings, simulate
 from wpsim.sweep import SweepConfig, run_sweep
 from wpsim.sweep import run as sweep_run
 
 
 def _row_legs(res, polys, model: str, settings: SimSettings) -> tuple:
-    """The LegSummaries columns of a simulation measured on its trace rows (the log's way)."""
+    """The LegSummaries columns and |T| histograms of a simulation measured on its trace rows
+    (the log's way)."""
     tr = res.trace
     par = parameters(PAPER, settings.dt, settings.tolerance, settings.integrator == "exact")
     stats = LegStatistics(
@@ -35,8 +38,8 @@ def _row_legs(res, polys, model: str, settings: SimSettings) -> tuple:
     lanes = np.arange(len(polys))
     legs, safety = stats.close(lanes, lanes)
     closed.add(legs)
-    cols, _sizes, _bins, _counts, extra = closed.take(lanes, safety)
-    return cols, extra
+    cols, sizes, bins, counts, extra = closed.take(lanes, safety)
+    return cols, extra, (sizes, bins, counts)
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
@@ -61,8 +64,18 @@ def test_kernel_legs_equal_the_rows_bit_for_bit(robot_model: str, integrator: st
         )
         assert res.legs is not None
         assert res.legs.shape == (len(polys), max(p.n_waypoints for p in polys), st.N_LEG)
-        want_cols, want_extra = _row_legs(res, polys, robot_model, settings)
+        want_cols, want_extra, want_hist = _row_legs(res, polys, robot_model, settings)
         cols, extra = leg_columns(np.arange(len(polys)), res.legs)
+        assert res.leg_bins is not None
+        n_legs = (res.legs[:, :, st.LG_SAMPLES] > 0).sum(axis=1)
+        hist = leg_histograms(
+            np.concatenate(res.leg_bins),
+            [b.size for b in res.leg_bins],
+            n_legs,
+            cols["samples"],
+        )
+        for got, want in zip(hist, want_hist, strict=True):
+            assert np.array_equal(np.asarray(got, np.int64), np.asarray(want, np.int64)), name
         assert set(cols) == set(want_cols)
         assert set(extra) == set(want_extra)
         for key in cols:
@@ -75,26 +88,40 @@ def test_kernel_legs_equal_the_rows_bit_for_bit(robot_model: str, integrator: st
 
 
 def test_legs_streamed_equal_legs_kept() -> None:
+    """The hand-overs of a streamed simulation (small lanes, frequent reports, a bin store that
+    must grow) hold each run's sums, bins and start tick once, before its completion."""
     polys = paths.random_polylines(30, np.random.default_rng(2))
-    kept = simulate(polys, controllers.get("new"), legs=True)
-    got: dict[int, np.ndarray] = {}
+    kept = simulate(polys, controllers.get("new"), legs=True, lanes=4)
+    got: dict[int, tuple] = {}
 
-    def receive(robots: np.ndarray, legs: np.ndarray) -> None:
-        for r, leg in zip(robots.tolist(), legs, strict=True):
-            got[r] = leg
+    def receive(h: LegHandover) -> None:
+        ends = np.cumsum(h.counts)
+        for j, r in enumerate(h.robots.tolist()):
+            assert r not in got
+            got[r] = (h.sums[j], h.bins[ends[j] - h.counts[j] : ends[j]], h.start[j], h.tick)
 
     done: list[int] = []
+
+    def complete(robots: np.ndarray, metrics: object) -> None:
+        assert all(r in got for r in robots.tolist())  # the legs come first
+        done.extend(robots.tolist())
+
     simulate(
         polys,
         controllers.get("new"),
         legs=receive,
         lanes=4,
-        on_complete=lambda r, _m: done.extend(r.tolist()),
+        on_complete=complete,
         report_every=16,
     )
     assert sorted(got) == sorted(done) == list(range(30))
     assert kept.legs is not None
-    assert np.array_equal(np.stack([got[r] for r in range(30)]), kept.legs)
+    assert kept.leg_bins is not None
+    assert np.array_equal(np.stack([got[r][0] for r in range(30)]), kept.legs)
+    for r in range(30):
+        assert np.array_equal(got[r][1], kept.leg_bins[r])
+        assert got[r][1].size == kept.run.steps[r] + 1
+        assert got[r][2] <= got[r][3]  # it started before the kernel's last tick
 
 
 CASES = {
@@ -106,10 +133,31 @@ CASES = {
 }
 
 
+def _legs_table(log: object) -> pl.DataFrame:
+    """A log's legs with each leg's histogram, sorted by run and leg."""
+    legs = log.legs()  # type: ignore[attr-defined]
+    t = legs.table
+    start = t["hist_start"].to_numpy().astype(np.int64)
+    size = t["hist_size"].to_numpy().astype(np.int64)
+    bins = [legs.hist_bin[a : a + n].tolist() for a, n in zip(start, size, strict=True)]
+    counts = [legs.hist_count[a : a + n].tolist() for a, n in zip(start, size, strict=True)]
+    return (
+        t.drop("hist_start")
+        .with_columns(pl.Series("bins", bins), pl.Series("counts", counts))
+        .sort("run", "leg")
+    )
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_a_logs_bytes_do_not_depend_on_who_computes_the_legs(
+def test_a_logs_content_does_not_depend_on_who_computes_the_legs(
     tmp_path: Path, case: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    """The same runs, legs (histograms included), trace and tables; each run's window starts
+    at its tick on the kernel's clock, which the rows' clock (the log's, from the rows alone)
+    places at most one tick early."""
+    from wpsim import analysis
+    from wpsim.logs import open_log
+
     cfg = SweepConfig(
         name=case,
         scenarios=("turn-135", "random"),
@@ -118,10 +166,24 @@ def test_a_logs_bytes_do_not_depend_on_who_computes_the_legs(
         **CASES[case],  # type: ignore[arg-type]
     )
     meta = {"git_commit": "test", "git_dirty": "test"}
-    kernel = run_sweep(cfg, tmp_path / "kernel.mcap", metadata=meta)
+    kernel = open_log(run_sweep(cfg, tmp_path / "kernel.mcap", metadata=meta).path)
     monkeypatch.setattr(sweep_run, "KERNEL_LEGS", False)
-    rows = run_sweep(cfg, tmp_path / "rows.mcap", metadata=meta)
-    assert Path(kernel.path).read_bytes() == Path(rows.path).read_bytes()
+    rows = open_log(run_sweep(cfg, tmp_path / "rows.mcap", metadata=meta).path)
+    window = ["log_start", "log_end"]
+    a, b = kernel.runs.sort("run"), rows.runs.sort("run")
+    assert a.drop(window).equals(b.drop(window))
+    late = a["log_start"].to_numpy() - b["log_start"].to_numpy()
+    tick = np.round(a["dt"].to_numpy() * 1e9).astype(np.int64)
+    assert ((late == 0) | (late == tick)).all()
+    assert np.array_equal(
+        a["log_end"].to_numpy() - a["log_start"].to_numpy(),
+        b["log_end"].to_numpy() - b["log_start"].to_numpy(),
+    )
+    assert _legs_table(kernel).equals(_legs_table(rows))
+    trace_a = kernel.trace().sort("run", "step").collect()
+    assert trace_a.equals(rows.trace().sort("run", "step").collect())
+    assert analysis.turn_table(a, kernel.legs()).equals(analysis.turn_table(b, rows.legs()))
+    assert analysis.scenario_table(a).equals(analysis.scenario_table(b))
 
 
 def _ticks_numpy(start_tick: np.ndarray, tick: int, run: np.ndarray, step: np.ndarray):

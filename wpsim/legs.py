@@ -20,6 +20,7 @@ and writes what they return.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 
 import numba
@@ -28,8 +29,9 @@ import numpy as np
 from wpsim.kernel import stages as st
 
 #: Bits of mantissa kept by the |T| histograms of the leg statistics (relative bin width
-#: 2^-HIST_BITS; see :func:`hist_value`).
-HIST_BITS = 8
+#: 2^-HIST_BITS; see :func:`hist_value`); the bins are the kernel's
+#: (:func:`wpsim.kernel.stages.hist_bin`).
+HIST_BITS = st.HIST_BITS
 _SHIFT = np.uint64(52 - HIST_BITS)
 
 
@@ -45,12 +47,9 @@ L_SUM_T, L_SUM_SQ, L_MAX_T, L_SUM_DV, L_EFFORT = range(5)
 N_LEG_F = 5
 L_RUN, L_LEG, L_SAMPLES, L_FIRST, L_LAST, L_SAT, L_HIST = range(7)
 N_LEG_I = 7
-#: Histogram bins kept per slot: |T| from 2^-HIST_EXP_MIN to 2^HIST_EXP_MAX mm (smaller values
-#: go to the first bin, larger ones to the last).
-HIST_EXP_MIN = -24
-HIST_EXP_MAX = 24
-HIST_BASE = ((1023 + HIST_EXP_MIN) << HIST_BITS) if HIST_EXP_MIN > -1023 else 0
-N_HIST = (HIST_EXP_MAX - HIST_EXP_MIN) << HIST_BITS
+#: Histogram bins kept per slot (:data:`wpsim.kernel.stages.N_HIST`).
+HIST_BASE = st.HIST_BASE
+N_HIST = st.N_HIST
 
 
 @numba.njit(cache=True, nogil=True)
@@ -101,18 +100,7 @@ def _close_leg(slot, run_id, acc, iacc, hist, legs_f, legs_i, n_legs, pairs, n_p
     return legs_f, legs_i, n_legs + 1, pairs, n_pairs
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _hist_bin(a):
-    """The slot-histogram bin (0 … N_HIST − 1) of |T| = ``a`` >= 0: ``(bits of a) >> (52 −
-    HIST_BITS)`` less HIST_BASE, clipped, computed exactly through frexp (a = m 2^e, m in
-    [0.5, 1): the biased exponent is e + 1022 and the top mantissa bits floor((2m − 1) 2^b))."""
-    if not a > 0.0:
-        return 0
-    if a == math.inf:
-        return N_HIST - 1
-    m, e = math.frexp(a)
-    b = ((e + 1022) << HIST_BITS) + np.int64(math.floor((2.0 * m - 1.0) * (1 << HIST_BITS)))
-    return min(max(b - HIST_BASE, 0), N_HIST - 1)
+_hist_bin = st.hist_bin
 
 
 # The open leg of a slot, kept in locals while a segment is added (as tuples, to pass them to
@@ -347,223 +335,110 @@ def merge_histograms(hist_start, hist_size, leg_group, bins, counts, n_groups):
     return dense, lo
 
 
-@numba.njit(cache=True, nogil=True)
-def _close_hist(slot, lane, cur, hist, state, rec, n_rec, pairs, n_pairs):
-    """Append the slot's open histogram (leg ``cur``) to the records ``rec`` (lane, leg,
-    pairs; columns [0, n_rec)) and its (bin, count) pairs to ``pairs``, in bin order; reset it.
-    Returns (rec, n_rec, pairs, n_pairs), grown when full."""
-    if n_rec == rec.shape[1]:
-        bigger = np.empty((3, 2 * n_rec + 64), np.int64)
-        bigger[:, :n_rec] = rec[:, :n_rec]
-        rec = bigger
-    lo = state[slot, H_LO]
-    hi = state[slot, H_HI]
-    need = n_pairs + (hi - lo + 1 if hi >= lo else 0)
-    if need > pairs.shape[1]:
-        bigger_p = np.empty((2, max(2 * pairs.shape[1], need + 1024)), np.int64)
-        bigger_p[:, :n_pairs] = pairs[:, :n_pairs]
-        pairs = bigger_p
-    start = n_pairs
-    for b in range(lo, hi + 1):
-        c = hist[slot, b]
-        if c:
-            pairs[0, n_pairs] = b + HIST_BASE
-            pairs[1, n_pairs] = c
-            n_pairs += 1
-            hist[slot, b] = 0
-    rec[0, n_rec] = lane
-    rec[1, n_rec] = cur
-    rec[2, n_rec] = n_pairs - start
-    state[slot, H_N] = 0
-    state[slot, H_LO] = N_HIST
-    state[slot, H_HI] = -1
-    return rec, n_rec + 1, pairs, n_pairs
+#: 64-bit words of a bitmap of the histogram bins.
+N_WORDS = -(-N_HIST // 64)
 
 
-# Per-slot state of :class:`LegHistograms` (rows of ``state``, int64): the open leg, its
-# samples, the lowest and highest bin used.
-H_LEG, H_N, H_LO, H_HI = range(4)
-N_HSTATE = 4
+@numba.njit(inline="always")
+def _lowest_bit(word):
+    """The index of the lowest set bit of a non-zero uint64 (exact: a power of two is exact in
+    float64)."""
+    return np.int64(math.log2(np.float64(word & (~word + np.uint64(1)))))
 
 
 @numba.njit(cache=True, nogil=True)
-def histogram_rows(slot, lane, k, cross, hist, state, rec, pairs):
-    """Add rows (in arrival order; each run's rows in step order) to the |T| histograms of
-    their runs' open legs: row i of run ``lane[i]`` in slot ``slot[i]``, active waypoint
-    ``k[i]`` (leg k − 1), cross-track error ``cross[i]`` (mm). A row of another leg than its
-    slot's open one closes that leg first. Returns (rec, n_rec, pairs, n_pairs): the legs closed
-    (:func:`_close_hist`)."""
-    n_rec = 0
-    n_pairs = 0
-    for i in range(slot.shape[0]):
-        s = slot[i]
-        g = k[i] - 1
-        if state[s, H_N] > 0 and g != state[s, H_LEG]:
-            rec, n_rec, pairs, n_pairs = _close_hist(
-                s, lane[i], state[s, H_LEG], hist, state, rec, n_rec, pairs, n_pairs
-            )
-        state[s, H_LEG] = g
-        state[s, H_N] += 1
-        b = _hist_bin(abs(cross[i]))
-        hist[s, b] += 1
-        state[s, H_LO] = min(state[s, H_LO], b)
-        state[s, H_HI] = max(state[s, H_HI], b)
-    return rec, n_rec, pairs, n_pairs
-
-
-@numba.njit(cache=True, nogil=True)
-def close_histograms(slots, lanes, hist, state, rec, pairs):
-    """Close the open leg of each of ``slots`` (of runs ``lanes`` that completed)."""
-    n_rec = 0
-    n_pairs = 0
-    for j in range(slots.shape[0]):
-        s = slots[j]
-        if state[s, H_N] > 0:
-            rec, n_rec, pairs, n_pairs = _close_hist(
-                s, lanes[j], state[s, H_LEG], hist, state, rec, n_rec, pairs, n_pairs
-            )
-    return rec, n_rec, pairs, n_pairs
-
-
-@numba.njit(cache=True, nogil=True)
-def _gather(rec_lane, rec_leg, rec_start, rec_size, alive, rank, pairs, n_out):
-    """The records of the runs of ``rank`` (≥ 0: the run's position in the completion), in
-    (rank, leg) order: (their indices, their pairs concatenated, each one's pair count)."""
-    idx = np.empty(n_out, np.int64)
-    m = 0
-    for i in range(rec_lane.shape[0]):
-        if alive[i] and rank[rec_lane[i]] >= 0:
-            idx[m] = i
-            m += 1
-    idx = idx[:m]
-    keys = np.empty(m, np.int64)
-    for j in range(m):
-        i = idx[j]
-        keys[j] = rank[rec_lane[i]] * (1 << 32) + rec_leg[i]
-    idx = idx[np.argsort(keys)]
-    total = 0
-    for i in idx:
-        total += rec_size[i]
-    out = np.empty((2, total), np.int64)
-    sizes = np.empty(m, np.int64)
+def _histograms(bins, run_counts, n_legs, samples, scratch, used, out_bins, out_counts):
+    """The |T| histograms of legs from their runs' bins (see :func:`leg_histograms`); a (0,)
+    sizes array when a run's legs do not hold as many samples as it has bins. Each leg is
+    counted in the dense ``scratch`` (N_HIST int32, 48 KiB: it stays in the L2 cache; zero on
+    entry and exit) and read back in bin order through ``used``, a bitmap of the bins it
+    touched (one word per 64 bins)."""
+    sizes = np.empty(samples.shape[0], np.int64)
+    one = np.uint64(1)
+    leg = 0
+    pos = 0
     p = 0
-    for j in range(m):
-        i = idx[j]
-        sizes[j] = rec_size[i]
-        for q in range(rec_start[i], rec_start[i] + rec_size[i]):
-            out[0, p] = pairs[0, q]
-            out[1, p] = pairs[1, q]
-            p += 1
-    return idx, out, sizes
+    for j in range(run_counts.shape[0]):
+        want = 0
+        for g in range(n_legs[j]):
+            want += samples[leg + g]
+        if want != run_counts[j]:
+            return np.empty(0, np.int64), out_bins[:0], out_counts[:0]
+        for _g in range(n_legs[j]):
+            lo = N_HIST
+            hi = -1
+            for q in range(pos, pos + samples[leg]):
+                b = np.int64(bins[q])
+                scratch[b] += 1
+                used[b >> 6] |= one << np.uint64(b & 63)
+                lo = min(lo, b)
+                hi = max(hi, b)
+            pos += samples[leg]
+            start = p
+            if hi >= lo:
+                for w in range(lo >> 6, (hi >> 6) + 1):
+                    word = used[w]
+                    while word:
+                        b = (w << 6) + _lowest_bit(word)
+                        out_bins[p] = b + HIST_BASE
+                        out_counts[p] = scratch[b]
+                        p += 1
+                        scratch[b] = 0
+                        word &= word - one
+                    used[w] = np.uint64(0)
+            sizes[leg] = p - start
+            leg += 1
+    return sizes, out_bins[:p], out_counts[:p]
 
 
-class LegHistograms:
-    """The |T| histograms of the legs of a batch's runs, from their trace rows (when the
-    simulator hands over the legs' other statistics itself: :func:`wpsim.sim.simulate`'s
-    ``legs``); one slot per run in flight, and the closed legs' histograms kept until their run
-    completes.
+def leg_histograms(
+    bins: np.ndarray, run_counts: np.ndarray, n_legs: np.ndarray, samples: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The |T| histograms of the legs of R runs from every sample's bin
+    (:func:`wpsim.kernel.stages.hist_bin`, as :class:`wpsim.sim.LegHandover` hands them over):
+    ``bins`` the runs' bins one run after the other, each in step order (run j has
+    ``run_counts[j]`` of them), cut into run j's ``n_legs[j]`` legs of ``samples`` (flat, run by
+    run, leg by leg) samples each. Returns
+    (each leg's pair count (L,), the pairs' bins (with HIST_BASE), their counts): the pairs,
+    in the order, that :class:`LegStatistics` gives; the last two are views of this thread's
+    scratch arrays, valid until its next call.
 
-    Args:
-        n_runs: the batch's runs (rows name them by their lane, 0 … n_runs − 1).
+    Raises:
+        ValueError: a run's legs do not hold as many samples as it has bins.
     """
+    samples = np.ascontiguousarray(samples, dtype=np.int64)
+    bins = np.ascontiguousarray(bins, dtype=np.uint16)
+    buffers = _buffers(bins.shape[0])
+    sizes, out_bins, out_counts = _histograms(
+        bins,
+        np.ascontiguousarray(run_counts, dtype=np.int64),
+        np.ascontiguousarray(n_legs, dtype=np.int64),
+        samples,
+        *buffers,
+    )
+    if sizes.shape[0] != np.asarray(samples).shape[0]:
+        raise ValueError("the legs' samples do not add up to the samples of their runs")
+    return sizes, out_bins, out_counts
 
-    def __init__(self, n_runs: int) -> None:
-        self.slot_of = np.full(n_runs, -1, np.int64)
-        self.free = np.zeros(0, np.int64)
-        self.hist = np.zeros((0, N_HIST), np.int32)
-        self.state = np.zeros((0, N_HSTATE), np.int64)
-        self._grow(256)
-        self._rec = np.zeros((4, 0), np.int64)  # lane, leg, first pair, pairs
-        self._alive = np.zeros(0, bool)
-        self._pairs = np.zeros((2, 0), np.int64)
 
-    def _grow(self, n: int) -> None:
-        old = self.hist.shape[0]
-        hist = np.zeros((n, N_HIST), np.int32)
-        state = np.zeros((n, N_HSTATE), np.int64)
-        state[:, H_LO] = N_HIST
-        state[:, H_HI] = -1
-        hist[:old], state[:old] = self.hist, self.state
-        self.hist, self.state = hist, state
-        self.free = np.concatenate([self.free, np.arange(n - 1, old - 1, -1)])
+_SCRATCH = threading.local()
 
-    def slots(self, lanes: np.ndarray) -> np.ndarray:
-        """The slot of each of ``lanes`` (rows' runs), allocated on first sight."""
-        out = self.slot_of[lanes]
-        new = np.unique(lanes[out < 0])
-        if new.size:
-            while self.free.size < new.size:
-                self._grow(2 * self.hist.shape[0])
-            self.slot_of[new] = self.free[-new.size :][::-1]
-            self.free = self.free[: -new.size]
-            out = self.slot_of[lanes]
-        return out
 
-    def _keep(self, result: tuple) -> None:
-        rec, n_rec, pairs, n_pairs = result
-        if not n_rec:
-            return
-        first = self._pairs.shape[1] + np.concatenate([[0], np.cumsum(rec[2, : n_rec - 1])])
-        self._rec = np.concatenate(
-            [self._rec, np.stack([rec[0, :n_rec], rec[1, :n_rec], first, rec[2, :n_rec]])], axis=1
+def _buffers(total: int) -> tuple[np.ndarray, ...]:
+    """This thread's scratch arrays of :func:`_histograms` (the dense histogram, its bitmap,
+    room for ``total`` pairs), grown as needed and kept (fresh arrays of a hand-over's size
+    cost a page fault per 4 KiB: several ns a sample)."""
+    held = getattr(_SCRATCH, "buffers", None)
+    if held is None or held[2].shape[0] < total:
+        n = max(total, 0 if held is None else held[2].shape[0])
+        held = (
+            np.zeros(N_HIST, np.int32),
+            np.zeros(N_WORDS, np.uint64),
+            np.empty(n, np.int64),
+            np.empty(n, np.int64),
         )
-        self._alive = np.concatenate([self._alive, np.ones(n_rec, bool)])
-        self._pairs = np.concatenate([self._pairs, pairs[:, :n_pairs]], axis=1)
-
-    def add(self, lanes: np.ndarray, k: np.ndarray, cross: np.ndarray) -> None:
-        """Add rows of runs ``lanes`` with active waypoints ``k`` and cross-track errors
-        ``cross`` (mm), in arrival order."""
-        slots = self.slots(lanes)
-        self._keep(
-            histogram_rows(
-                slots,
-                np.ascontiguousarray(lanes, dtype=np.int64),
-                np.ascontiguousarray(k, dtype=np.int64),
-                np.ascontiguousarray(cross, dtype=np.float64),
-                self.hist,
-                self.state,
-                np.empty((3, 64), np.int64),
-                np.empty((2, 4096), np.int64),
-            )
-        )
-
-    def take(self, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The histograms of the legs of ``lanes`` (runs that completed; their slots freed), in
-        the order of ``lanes`` and by leg within each: (each leg's pair count (L,), the pairs'
-        bins and counts), as :func:`wpsim.logs.schemas.encode_legs` takes them."""
-        lanes = np.asarray(lanes, dtype=np.int64)
-        have = self.slot_of[lanes] >= 0
-        slots = self.slot_of[lanes[have]]
-        self._keep(
-            close_histograms(
-                slots,
-                lanes[have],
-                self.hist,
-                self.state,
-                np.empty((3, 64), np.int64),
-                np.empty((2, 4096), np.int64),
-            )
-        )
-        self.free = np.concatenate([self.free, slots])
-        self.slot_of[lanes[have]] = -1
-        rank = np.full(self.slot_of.shape[0], -1, np.int64)
-        rank[lanes] = np.arange(lanes.shape[0])
-        idx, pairs, sizes = _gather(
-            self._rec[0], self._rec[1], self._rec[2], self._rec[3], self._alive, rank,
-            self._pairs, self._rec.shape[1],
-        )  # fmt: skip
-        self._alive[idx] = False
-        if (~self._alive).sum() > max(1024, self._alive.size // 2):  # compact the store
-            keep = np.flatnonzero(self._alive)
-            sizes_k = self._rec[3, keep]
-            starts = self._rec[2, keep]
-            take = np.repeat(starts - np.cumsum(np.concatenate([[0], sizes_k[:-1]])), sizes_k)
-            take += np.arange(take.size)
-            self._pairs = self._pairs[:, take]
-            self._rec = self._rec[:, keep]
-            self._rec[2] = np.concatenate([[0], np.cumsum(sizes_k[:-1])]).astype(np.int64)
-            self._alive = np.ones(keep.size, bool)
-        return sizes, pairs[0], pairs[1]
+        _SCRATCH.buffers = held
+    return held
 
 
 def leg_columns(

@@ -152,20 +152,47 @@ class TraceSink(Protocol):
     each run's rows arrive in increasing step order, across blocks too. The arrays are only
     valid during the call. Calls come from one thread at a time (perhaps not the caller's).
 
-    A sink that needs only some of the fields says which in an attribute ``trace_fields``
-    (a set of their names; ``waypoint`` always comes): the kernel then writes and the simulator
-    derives only those (a sweep logged without a trace needs the cross-track error alone, for
-    its legs' |T| histograms, and the pose for the Foxglove poses).
+    A sink that needs only some of the fields or rows says so in attributes: ``trace_fields``
+    (a set of field names; ``waypoint`` and ``tick`` then always come), and ``trace_rows`` (steps,
+    ticks): rows only of the samples whose step is a multiple of ``steps`` or whose tick is a
+    multiple of ``ticks`` (0: none; default (1, 0), every sample; (0, 0): no rows at all). The
+    kernel then writes and the simulator derives only those (a sweep logged without a trace
+    needs the pose of its Foxglove pose ticks alone). ``fields["tick"]`` (R,) int64 is each
+    row's tick on the kernel's clock (a run's step i is at its start tick + i; one tick steps
+    every run in flight once; :attr:`LegHandover.start`).
     """
 
     def record_rows(self, run: I64, step: I64, fields: dict[str, np.ndarray]) -> None: ...
 
 
-#: ``legs=`` of :func:`simulate` as a callback: ``(robots, legs)`` with the robots' (R,)
-#: indices and their (R, M, N_LEG) per-leg sums (:data:`wpsim.kernel.stages.LG_SAMPLES` …;
-#: row g is leg g, the samples whose active waypoint is g + 1; M the most waypoints of the
-#: batch's polylines), called just before ``on_complete`` for the same robots.
-LegsCallback = Callable[[I64, F64], None]
+@dataclass(frozen=True, slots=True, eq=False)
+class LegHandover:
+    """What :func:`simulate` hands a ``legs`` callback of completed runs (R of them), just
+    before ``on_complete`` gets their metrics.
+
+    Attributes:
+        robots: (R,) their indices.
+        sums: (R, M, N_LEG) per-leg sums (:data:`wpsim.kernel.stages.LG_SAMPLES` …; row g is
+            leg g, the samples whose active waypoint is g + 1; M the most waypoints of the
+            batch's polylines).
+        bins: (Σ n_i + 1,) uint16 the |T| histogram bin of every sample
+            (:func:`wpsim.kernel.stages.hist_bin`), run by run in the order of ``robots``, each
+            in step order; counts: (R,) each run's samples (n + 1).
+        start: (R,) each run's start tick on the kernel's clock (its step 0).
+        tick: the last tick the kernel has stepped.
+    """
+
+    robots: I64
+    sums: F64
+    bins: np.ndarray
+    counts: I64
+    start: I64
+    tick: int
+
+
+#: ``legs=`` of :func:`simulate` as a callback: it gets a :class:`LegHandover` each time runs
+#: complete.
+LegsCallback = Callable[[LegHandover], None]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -244,7 +271,8 @@ class SimResult:
         compiled_from_cache: the kernel was loaded from the on-disk cache, not compiled.
         robot_model: the robot model simulated (:class:`wpsim.realism.Realism`).
         legs: (N, M, N_LEG) per-leg sums of each robot (``legs=True``; see
-            :data:`LegsCallback`), else None.
+            :class:`LegHandover`), else None; leg_bins: then each robot's |T| bins, in step
+            order (a tuple of (n_j + 1,) uint16 arrays).
     """
 
     run: RunMetrics
@@ -262,6 +290,7 @@ class SimResult:
     compiled_from_cache: bool = False
     robot_model: Realism = IDEAL
     legs: F64 | None = None
+    leg_bins: tuple[np.ndarray, ...] | None = None
 
     @property
     def metrics(self) -> pl.DataFrame:
@@ -300,7 +329,7 @@ CompletionCallback = Callable[[I64, RunMetrics], None]
 
 
 def simulate(
-    paths: Polyline | Sequence[Polyline],
+    paths: Polyline | Sequence[Polyline] | PathBatch,
     controller: Controller,
     gains: object = None,
     *,
@@ -321,7 +350,9 @@ def simulate(
     """Simulate N runs until each has arrived or timed out.
 
     Args:
-        paths: one polyline shared by all robots, or a sequence of polylines.
+        paths: one polyline shared by all robots, a sequence of polylines, or a
+            :class:`~wpsim.paths.PathBatch` of them (built without Polyline objects, e.g. by a
+            sweep for a whole batch at once).
         controller: the control law: a compiled scalar ``law`` or a batched ``command`` (see
             :mod:`wpsim.controllers`).
         gains: (K,) gains for every robot or (N, K) per robot; None for the controller's defaults.
@@ -369,13 +400,19 @@ def simulate(
     from wpsim.controllers import check
 
     check(controller, getattr(controller, "name", repr(controller)))
-    polylines = [paths] if isinstance(paths, Polyline) else list(paths)
-    batch = PathBatch.from_polylines(polylines)
+    if isinstance(paths, PathBatch):
+        batch = paths
+        polylines = list(batch.polylines)
+        n_paths = int(batch.xy.shape[0])
+    else:
+        polylines = [paths] if isinstance(paths, Polyline) else list(paths)
+        batch = PathBatch.from_polylines(polylines)
+        n_paths = len(polylines)
     sizes = {}
     if path_index is not None:
         sizes["path_index"] = len(path_index)
-    elif len(polylines) > 1:
-        sizes["paths"] = len(polylines)
+    elif n_paths > 1:
+        sizes["paths"] = n_paths
     if gains is not None and np.ndim(gains) == 2:
         sizes["gains"] = np.shape(gains)[0]
     if start is not None:
@@ -390,11 +427,11 @@ def simulate(
         )
     n = next(iter(sizes.values())) if sizes else 1
     if path_index is None:
-        rows = np.zeros(n, np.int64) if len(polylines) == 1 else np.arange(n, dtype=np.int64)
+        rows = np.zeros(n, np.int64) if n_paths == 1 else np.arange(n, dtype=np.int64)
     else:
         rows = np.asarray(path_index, dtype=np.int64)
-        if rows.ndim != 1 or ((rows < 0) | (rows >= len(polylines))).any():
-            raise ValueError(f"path_index must be (N,) indices into the {len(polylines)} paths")
+        if rows.ndim != 1 or ((rows < 0) | (rows >= n_paths)).any():
+            raise ValueError(f"path_index must be (N,) indices into the {n_paths} paths")
     g = _gains_array(controller, gains, n)
     if start is None:
         x0 = batch.xy[rows, 0, 0].copy()
@@ -424,11 +461,16 @@ def simulate(
             )
     wanted = getattr(sink, "trace_fields", None)
     wanted = None if wanted is None else frozenset(wanted)
+    trace_rows = tuple(int(v) for v in getattr(sink, "trace_rows", (1, 0)))
+    if len(trace_rows) != 2 or min(trace_rows) < 0:
+        raise ValueError(f"trace_rows must be (steps, ticks), each >= 0, got {trace_rows}")
+    rows_sink = None if trace_rows == (0, 0) else sink  # no rows wanted: no trace buffer
     if legs is None:
         legs = False
     if legs is not True and legs is not False and not callable(legs):
-        raise TypeError(f"legs must be a bool or a callable(robots, legs), got {legs!r}")
-    legs_cb = legs if callable(legs) else None
+        raise TypeError(f"legs must be a bool or a callable(LegHandover), got {legs!r}")
+    kept: list[LegHandover] = []
+    legs_cb = legs if callable(legs) else (kept.append if legs is True else None)
     dt = float(settings.dt)
     exact = settings.integrator == "exact"
     realism = _realism(robot_model)
@@ -469,7 +511,7 @@ def simulate(
         work=float(np.minimum(n_limit + 1.0, 1.5 * nominal + 1.0).sum()),
         **extra,  # type: ignore[arg-type]
     )
-    rows_cb, done_cb = _callbacks(sink, on_complete, dt, wanted, legs_cb)
+    rows_cb, done_cb = _callbacks(rows_sink, on_complete, dt, wanted, legs_cb)
     with_legs = legs is not False
     names = trace_schema.kernel_rows(wanted)
     user_sink = sink is not None and not isinstance(sink, _Recorder)
@@ -497,6 +539,7 @@ def simulate(
             max_ticks=max_ticks,
             legs=with_legs,
             names=names,
+            trace_rows=trace_rows,
         )
         engine_name = "fused"
     else:
@@ -512,6 +555,7 @@ def simulate(
             max_ticks=max_ticks,
             legs=with_legs,
             names=names,
+            trace_rows=trace_rows,
         )
         engine_name = "batched"
     if outcome.error is not None:
@@ -528,7 +572,11 @@ def simulate(
         gain_names=tuple(controller.gain_names),
         settings=settings,
         robot=robot,
-        path_names=tuple(polylines[r].name for r in rows),
+        path_names=(
+            tuple(polylines[r].name for r in rows)
+            if polylines
+            else tuple(f"path-{r}" for r in rows)
+        ),
         engine=engine_name,
         threads=outcome.threads,
         lanes=outcome.lanes,
@@ -536,7 +584,18 @@ def simulate(
         compiled_from_cache=kernel.cached,
         robot_model=realism,
         legs=outcome.out_legs if legs is True else None,
+        leg_bins=_bins_by_robot(kept, n) if legs is True else None,
     )
+
+
+def _bins_by_robot(handovers: list[LegHandover], n: int) -> tuple[np.ndarray, ...]:
+    """Each robot's |T| bins from the hand-overs (n robots)."""
+    out: list[np.ndarray] = [np.zeros(0, np.uint16)] * n
+    for h in handovers:
+        ends = np.cumsum(h.counts)
+        for j, r in enumerate(h.robots.tolist()):
+            out[r] = h.bins[ends[j] - h.counts[j] : ends[j]]
+    return tuple(out)
 
 
 @functools.cache
@@ -614,14 +673,18 @@ def _callbacks(
         deliver = sink.record_rows  # type: ignore[attr-defined]
 
         def rows_cb(run: I64, step: I64, raw: dict[str, np.ndarray]) -> None:
-            deliver(run, step, trace_schema.derive(step, raw, dt, wanted))
+            fields = trace_schema.derive(step, raw, dt, wanted)
+            if wanted is not None:  # a sink that chose its fields gets the ticks too
+                fields["tick"] = raw["tick"]
+            deliver(run, step, fields)
 
     done_cb = None
     if on_complete is not None or legs is not None:
 
-        def done_cb(run: I64, out_f: F64, out_i: I64, out_legs: F64) -> None:
-            if legs is not None:
-                legs(run, out_legs[run])
+        def done_cb(run: I64, out_f: F64, out_i: I64, out_legs: F64, bins: tuple | None) -> None:
+            if legs is not None and bins is not None:
+                flat, counts, tick = bins
+                legs(LegHandover(run, out_legs[run], flat, counts, out_i[run, st.O_START], tick))
             if on_complete is not None:
                 on_complete(run, RunMetrics.from_sums(out_f[run], out_i[run], dt))
 

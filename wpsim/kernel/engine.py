@@ -25,6 +25,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from wpsim._types import F64, I64
@@ -53,7 +54,11 @@ MAX_TICKS = 4096
 THREAD_MIN_ROBOT_STEPS = 400_000
 
 RowsCallback = Callable[[I64, I64, dict[str, np.ndarray]], None]
-DoneCallback = Callable[[I64, F64, I64, F64], None]  # (runs, out_f, out_i, out_legs)
+#: (runs, out_f, out_i, out_legs, bins): bins is None, or with the per-leg sums the runs' |T|
+#: bins (:func:`take_bins`: flat uint16, per-run counts) and the last tick stepped.
+DoneCallback = Callable[[I64, F64, I64, F64, tuple | None], None]
+#: Chunks of the bin store per lane to start with (it doubles when full).
+BIN_CHUNKS_PER_LANE = 8
 
 
 def _c(a: object, dtype: type) -> np.ndarray:
@@ -251,6 +256,65 @@ def trace_level(names: frozenset[str] | None) -> int:
     return st.TRACE_ALL
 
 
+class BinStore:
+    """A worker's store of its runs' |T| bins (a logged simulation with legs): ``bins``
+    (chunks of BIN_CHUNK uint16) and ``next`` (the chunk after each, −1: none; the free
+    chunks are a list from ``ctl[CTL_BIN_FREE]``, ``ctl[CTL_BIN_N]`` of them)."""
+
+    def __init__(self, chunks: int, ctl: I64) -> None:
+        self.bins = np.zeros((0, st.BIN_CHUNK), np.uint16)
+        self.next = np.zeros(0, np.int64)
+        ctl[st.CTL_BIN_FREE] = -1
+        ctl[st.CTL_BIN_N] = 0
+        if chunks:
+            self.grow(chunks, ctl)
+
+    def grow(self, chunks: int, ctl: I64) -> None:
+        """Room for ``chunks`` chunks in all (the new ones join the free list)."""
+        old = self.bins.shape[0]
+        bins = np.empty((chunks, st.BIN_CHUNK), np.uint16)
+        bins[:old] = self.bins
+        nxt = np.empty(chunks, np.int64)
+        nxt[:old] = self.next
+        nxt[old:] = np.arange(old + 1, chunks + 1)
+        nxt[chunks - 1] = ctl[st.CTL_BIN_FREE]
+        self.bins, self.next = bins, nxt
+        ctl[st.CTL_BIN_FREE] = old
+        ctl[st.CTL_BIN_N] += chunks - old
+
+
+@numba.njit(cache=True, nogil=True)
+def take_bins(runs, out_i, bins, nxt, ctl):
+    """The |T| bins of completed ``runs`` (each run's chunks from ``out_i[run, O_BINS]``, its
+    steps + 1 bins, in step order), concatenated in the order of ``runs``, and each run's
+    count; their chunks go back to the free list."""
+    total = 0
+    for j in range(runs.shape[0]):
+        total += out_i[runs[j], st.O_STEPS] + 1
+    flat = np.empty(total, np.uint16)
+    counts = np.empty(runs.shape[0], np.int64)
+    p = 0
+    for j in range(runs.shape[0]):
+        r = runs[j]
+        n = out_i[r, st.O_STEPS] + 1
+        counts[j] = n
+        c = out_i[r, st.O_BINS]
+        left = n
+        while c >= 0:
+            k = min(left, st.BIN_CHUNK)
+            for q in range(k):
+                flat[p + q] = bins[c, q]
+            p += k
+            left -= k
+            after = nxt[c]
+            nxt[c] = ctl[st.CTL_BIN_FREE]
+            ctl[st.CTL_BIN_FREE] = c
+            ctl[st.CTL_BIN_N] += 1
+            c = after
+        out_i[r, st.O_BINS] = -1
+    return flat, counts
+
+
 class _Output:
     """Hands trace rows and completed runs to the caller, one worker at a time: of the trace,
     the kernel rows ``names`` (None: every row written)."""
@@ -268,6 +332,7 @@ class _Output:
         self.lock = lock
         self.out = out
         self.names = names
+        self.with_legs = out[2].shape[0] > 0
 
     def flush(self, tr_f: F64, tr_i: I64, ctl: I64) -> None:
         n = int(ctl[st.CTL_TRACE_N])
@@ -280,15 +345,22 @@ class _Output:
                 if rows[name] < tr_f.shape[0] and (self.names is None or name in self.names)
             }
             fields["waypoint"] = tr_i[st.T_WAYPOINT, :n]
+            fields["tick"] = tr_i[st.T_TICK, :n]
             with self.lock:
                 self.rows(tr_i[st.T_RUN, :n], tr_i[st.T_STEP, :n], fields)
         ctl[st.CTL_TRACE_N] = 0
 
-    def report(self, done: I64, ctl: I64) -> None:
+    def report(self, done: I64, ctl: I64, store: BinStore | None = None) -> None:
         n = int(ctl[st.CTL_DONE_N])
-        if n and self.done is not None:
-            with self.lock:
-                self.done(done[:n].copy(), *self.out)
+        if n and (self.done is not None or store is not None):
+            runs = done[:n].copy()
+            bins = None
+            if store is not None and self.with_legs:
+                flat, counts = take_bins(runs, self.out[1], store.bins, store.next, ctl)
+                bins = (flat, counts, max(int(ctl[st.CTL_TICK]) - 1, 0))
+            if self.done is not None:
+                with self.lock:
+                    self.done(runs, *self.out, bins)
         ctl[st.CTL_DONE_N] = 0
 
 
@@ -317,13 +389,17 @@ def _outputs(runs: Runs, legs: bool) -> tuple[F64, I64, F64]:
     )
 
 
-def _lane_state(L: int, runs: Runs, level: int = st.TRACE_ALL) -> tuple[np.ndarray, ...]:
-    """A worker's lane arrays: fs, ints, mem, glane, dead, ctl (at trace level ``level``), tf,
-    ti (see :mod:`wpsim.kernel.template_lanes`)."""
+def _lane_state(
+    L: int, runs: Runs, level: int = st.TRACE_ALL, rows: tuple[int, int] = (1, 0)
+) -> tuple[np.ndarray, ...]:
+    """A worker's lane arrays: fs, ints, mem, glane, dead, ctl (at trace level ``level``,
+    writing the rows of steps and ticks multiple of ``rows``), tf, ti (see
+    :mod:`wpsim.kernel.template_lanes`)."""
     from wpsim.kernel.template_lanes import N_TF, N_TI
 
     ctl = np.zeros(st.N_CTL, np.int64)
     ctl[st.CTL_TRACE_LEVEL] = level
+    ctl[st.CTL_ROW_STEPS], ctl[st.CTL_ROW_TICKS] = rows
     return (
         np.zeros((L, st.N_FLOAT + runs.extra_f)),
         np.zeros((L, st.N_INT + (st.N_REAL_I if runs.real else 0)), np.int64),
@@ -359,10 +435,12 @@ def run_fused(
     max_ticks: int = MAX_TICKS,
     legs: bool = False,
     names: frozenset[str] | None = None,
+    trace_rows: tuple[int, int] = (1, 0),
 ) -> Outcome:
     """Run every run of ``runs`` through the fused kernel ``run_kernel``, with law number
     ``law_id`` of its module and the law's options ``lopt``; with ``legs``, the per-leg sums
-    too; of the trace, the kernel rows ``names`` (None: all)."""
+    and the |T| bins too; of the trace, the kernel rows ``names`` (None: all) of the samples
+    whose step or tick is a multiple of ``trace_rows`` (steps, ticks; 0: none)."""
     n = runs.n
     out_f, out_i, out_legs = _outputs(runs, legs)
     geometry = runs.geometry()
@@ -378,7 +456,8 @@ def run_fused(
 
     def work() -> None:
         L = lanes
-        fs, ints, mem, glane, dead, ctl, _, _ = _lane_state(L, runs, level)
+        fs, ints, mem, glane, dead, ctl, _, _ = _lane_state(L, runs, level, trace_rows)
+        store = BinStore(L * BIN_CHUNKS_PER_LANE if legs else 0, ctl)
         lo, hi, more = shared.take()
         ctl[st.CTL_Q_NEXT], ctl[st.CTL_Q_END], ctl[st.CTL_MORE] = lo, hi, more
         done_buf = np.zeros(max(L, DONE_ROWS), np.int64)
@@ -402,6 +481,8 @@ def run_fused(
                 tr_i,
                 errv,
                 out_legs,
+                store.bins,
+                store.next,
                 max_ticks,
             )
             if status == st.ST_ERROR:
@@ -413,7 +494,9 @@ def run_fused(
                 status in (st.ST_TRACE_FULL, st.ST_IDLE) or (done and ctl[st.CTL_DONE_N])
             ):
                 output.flush(tr_f, tr_i, ctl)
-            output.report(done_buf, ctl)
+            output.report(done_buf, ctl, store)
+            if status == st.ST_BINS_FULL:
+                store.grow(2 * store.bins.shape[0], ctl)
             if status == st.ST_NEED_WORK:
                 lo, hi, more = shared.take()
                 ctl[st.CTL_Q_NEXT], ctl[st.CTL_Q_END], ctl[st.CTL_MORE] = lo, hi, more
@@ -461,8 +544,9 @@ def run_batched(
     max_ticks: int = MAX_TICKS,
     legs: bool = False,
     names: frozenset[str] | None = None,
+    trace_rows: tuple[int, int] = (1, 0),
 ) -> Outcome:
-    """Run every run of ``runs`` on the batched path (``legs``, ``names``: as
+    """Run every run of ``runs`` on the batched path (``legs``, ``names``, ``trace_rows``: as
     :func:`run_fused`): per step, ``kernels.before`` (compiled),
     ``command(tf, ti, gains, memory, m)`` (the controller, through the caller's adapter, on the
     lanes at a control update) and ``kernels.after`` (compiled).
@@ -476,7 +560,8 @@ def run_batched(
     geometry = runs.geometry()
     xy, seg_cos, seg_sin, _count = geometry
     L = lanes
-    fs, ints, mem, glane, dead, ctl, tf, ti = _lane_state(L, runs, trace_level(names))
+    fs, ints, mem, glane, dead, ctl, tf, ti = _lane_state(L, runs, trace_level(names), trace_rows)
+    store = BinStore(L * BIN_CHUNKS_PER_LANE if legs else 0, ctl)
     ctl[st.CTL_Q_NEXT], ctl[st.CTL_Q_END] = 0, n
     order = np.arange(n, dtype=np.int64)
     done_buf = np.zeros(max(L, DONE_ROWS), np.int64)
@@ -506,7 +591,9 @@ def run_batched(
         if tracing and ctl[st.CTL_TRACE_N] + m > cap:
             output.flush(tr_f, tr_i, ctl)
         if ctl[st.CTL_DONE_N] + m > done_buf.shape[0]:
-            output.report(done_buf, ctl)
+            output.report(done_buf, ctl, store)
+        if legs and ctl[st.CTL_BIN_N] < m:
+            store.grow(2 * store.bins.shape[0], ctl)
         status = kernels.after(  # type: ignore[attr-defined]
             fs,
             ints,
@@ -531,6 +618,8 @@ def run_batched(
             tr_i,
             errv,
             out_legs,
+            store.bins,
+            store.next,
         )
         if status == st.ST_ERROR:
             lane = int(ctl[st.CTL_ERR_LANE])
@@ -540,10 +629,10 @@ def run_batched(
         if done is not None and ctl[st.CTL_DONE_N] and ticks % max_ticks == 0:
             if tracing:
                 output.flush(tr_f, tr_i, ctl)
-            output.report(done_buf, ctl)
+            output.report(done_buf, ctl, store)
     if tracing:
         output.flush(tr_f, tr_i, ctl)
-    output.report(done_buf, ctl)
+    output.report(done_buf, ctl, store)
     return Outcome(out_f, out_i, 1, L, None, out_legs)
 
 
@@ -660,4 +749,6 @@ def warm_batched(module: object) -> None:
         np.zeros((st.N_TRACE_I, 0), np.int64),
         np.zeros(2),
         np.zeros((0, 1, st.N_LEG)),
+        np.zeros((0, st.BIN_CHUNK), np.uint16),
+        np.zeros(0, np.int64),
     )

@@ -72,7 +72,10 @@ N_FLOAT = 35
 # Int rows of ``ints``.
 RUN, PROW, K, LAST, NLIM, STEP, ARRIVED = range(7)
 SF_NEAR = 7  # the safety search's nearest segment
-N_INT = 8
+# A logged run's tick of step 0 (the kernel's clock, ``ctl[CTL_TICK]``), and its |T| bins so
+# far: the first and last chunk of the bin store, and the bins in the last one.
+START_TICK, BIN_HEAD, BIN_TAIL, BIN_FILL = range(8, 12)
+N_INT = 12
 
 # Per-run outputs (rows of ``out_f`` / ``out_i``, indexed by run).
 O_ABS_T, O_SQ_T, O_MAX_T, O_ABS_DV, O_SAT, O_EFFORT, O_X, O_Y, O_TH = range(9)
@@ -80,8 +83,10 @@ O_ABS_T, O_SQ_T, O_MAX_T, O_ABS_DV, O_SAT, O_EFFORT, O_X, O_Y, O_TH = range(9)
 # travelled outside the corridor, deepest corner cut, largest overshoot
 O_MAX_DEV, O_SUM_DEV, O_OUT_N, O_OUT_D, O_CUT, O_OVER = range(9, 15)
 N_OUT_F = 15
-O_STEPS, O_ARRIVED, O_WAYPOINT = range(3)
-N_OUT_I = 3
+# the run's steps n, arrived (0/1), final waypoint, its start tick and (logged with its legs)
+# the first chunk of its |T| bins in the bin store (−1: none)
+O_STEPS, O_ARRIVED, O_WAYPOINT, O_START, O_BINS = range(5)
+N_OUT_I = 5
 
 # Per-leg sums of a run (``out_legs[run, g, LG_*]``, float64; only when the caller asks for the
 # legs: a logged sweep). Row g is leg g, the samples whose active waypoint is g + 1: their
@@ -153,8 +158,8 @@ N_PAR = 18
     T_CROSS,
 ) = range(12)
 N_TRACE_F = 12
-T_RUN, T_STEP, T_WAYPOINT = range(3)
-N_TRACE_I = 3
+T_RUN, T_STEP, T_WAYPOINT, T_TICK = range(4)
+N_TRACE_I = 4
 
 #: Steps between renormalisations of (cos θ, sin θ).
 RENORM_EVERY = 256
@@ -173,9 +178,19 @@ RENORM_EVERY = 256
     CTL_DONE_N,
     CTL_ERR_LANE,
     CTL_TRACE_LEVEL,
-) = range(9)
-N_CTL = 9
+    CTL_TICK,
+    CTL_ROW_STEPS,
+    CTL_ROW_TICKS,
+    CTL_BIN_FREE,
+    CTL_BIN_N,
+) = range(14)
+N_CTL = 14
 TRACE_ALL, TRACE_POSE, TRACE_CROSS = range(3)
+# CTL_TICK: the kernel's clock, the tick being stepped (one step of every lane in flight),
+# counted from 0 over the whole simulation. CTL_ROW_STEPS, CTL_ROW_TICKS: a trace row is
+# written for a sample whose step is a multiple of the first or whose tick is a multiple of
+# the second (0: never; (1, 0): every sample). CTL_BIN_FREE, CTL_BIN_N: the first free chunk of
+# the bin store and the free chunks left (a logged simulation's |T| bins, :func:`hist_bin`).
 # Why a kernel returned to Python.
 ST_IDLE = 0  # no lane running and no run left in its queue
 ST_NEED_WORK = 1  # lanes finished, its queue empty, but more runs wait elsewhere (CTL_MORE)
@@ -183,6 +198,34 @@ ST_TRACE_FULL = 2  # the trace buffer cannot take another step of every lane
 ST_DONE_FULL = 3  # the buffer of completed runs is full
 ST_TICKS = 4  # max_ticks steps done (streaming: hand completed runs over)
 ST_ERROR = 5  # a running robot's control law returned a non-finite command (lane CTL_ERR_LANE)
+ST_BINS_FULL = 6  # the bin store has fewer free chunks than lanes in flight
+
+#: Bits of mantissa kept by the |T| histograms of the per-leg statistics (relative bin width
+#: 2^-HIST_BITS): a bin holds the |T| whose float64 bit pattern shifted right by 52 − HIST_BITS
+#: is the same.
+HIST_BITS = 8
+#: Bins kept: |T| from 2^HIST_EXP_MIN to 2^HIST_EXP_MAX mm (smaller values go to the first
+#: bin, larger ones to the last); bin b (0 … N_HIST − 1) is the bit pattern's HIST_BASE + b.
+HIST_EXP_MIN = -24
+HIST_EXP_MAX = 24
+HIST_BASE = ((1023 + HIST_EXP_MIN) << HIST_BITS) if HIST_EXP_MIN > -1023 else 0
+N_HIST = (HIST_EXP_MAX - HIST_EXP_MIN) << HIST_BITS
+#: |T| bins per chunk of a logged simulation's bin store (uint16 each).
+BIN_CHUNK = 1024
+
+
+@numba.njit(inline="always")
+def hist_bin(a):
+    """The histogram bin (0 … N_HIST − 1) of |T| = ``a`` >= 0: ``(bits of a) >> (52 −
+    HIST_BITS)`` less HIST_BASE, clipped, computed exactly through frexp (a = m 2^e, m in
+    [0.5, 1): the biased exponent is e + 1022 and the top mantissa bits floor((2m − 1) 2^b))."""
+    if not a > 0.0:
+        return 0
+    if a == math.inf:
+        return N_HIST - 1
+    m, e = math.frexp(a)
+    b = ((e + 1022) << HIST_BITS) + np.int64(math.floor((2.0 * m - 1.0) * (1 << HIST_BITS)))
+    return min(max(b - HIST_BASE, 0), N_HIST - 1)
 
 
 def taylor_counts(a_max: float) -> tuple[int, int]:
@@ -406,6 +449,9 @@ def init_lane(fs, ints, lane, r, prow, x0, y0, th0, c0, s0, nlim, xy, seg_cos, s
     ints[lane, NLIM] = nlim[r]
     ints[lane, STEP] = 0
     ints[lane, ARRIVED] = 0
+    ints[lane, BIN_HEAD] = -1
+    ints[lane, BIN_TAIL] = -1
+    ints[lane, BIN_FILL] = BIN_CHUNK
 
 
 @numba.njit(inline="always")
@@ -430,6 +476,8 @@ def finish(fs, ints, lane, out_f, out_i, arrived):
     out_i[r, O_STEPS] = ints[lane, STEP]
     out_i[r, O_ARRIVED] = 1 if arrived else 0
     out_i[r, O_WAYPOINT] = ints[lane, K]
+    out_i[r, O_START] = ints[lane, START_TICK]
+    out_i[r, O_BINS] = ints[lane, BIN_HEAD]
 
 
 # --------------------------------------------------------------------------- realism (issue 13)

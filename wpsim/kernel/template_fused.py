@@ -80,6 +80,8 @@ def run(
     tr_i,
     errv,
     out_legs,
+    bins,
+    bin_next,
     max_ticks,
 ):
     """Step the lanes until something needs Python (the ``ST_*`` codes of
@@ -87,10 +89,13 @@ def run(
 
     ``queue_args`` = (prow, x0, y0, th0, c0, s0, nlim), the runs' inputs; ``geometry`` = (xy,
     seg_cos, seg_sin, count), the padded polylines (:class:`wpsim.kernel.engine.Runs`);
-    ``out_legs`` the runs' per-leg sums (``LG_*`` of :mod:`wpsim.kernel.stages`), or no rows."""
+    ``out_legs`` the runs' per-leg sums (``LG_*`` of :mod:`wpsim.kernel.stages`), or no rows;
+    ``bins``/``bin_next`` the store of their |T| bins (:func:`wpsim.kernel.template_lanes.
+    bin_sample`)."""
     xy, seg_cos, seg_sin, _count = geometry
     tracing = tr_f.shape[1] > 0
-    logged = tracing or out_legs.shape[0] > 0
+    with_legs = out_legs.shape[0] > 0
+    logged = tracing or with_legs
     ticks = 0
     if ctl[st.CTL_Q_NEXT] < ctl[st.CTL_Q_END]:
         ctl[st.CTL_DEAD] = lanes.refill(
@@ -112,16 +117,18 @@ def run(
             return st.ST_TRACE_FULL
         if ctl[st.CTL_DONE_N] + m > done.shape[0]:
             return st.ST_DONE_FULL
+        if with_legs and ctl[st.CTL_BIN_N] < m:
+            return st.ST_BINS_FULL
         control(fs, ints, mem, glane, dead, m, xy, seg_cos, seg_sin, par, rpar, keys, lopt, law_id)
         if logged:
             n_dead = lanes.act(
                 fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done,
-                tr_f, tr_i, errv, out_legs,
+                tr_f, tr_i, errv, out_legs, bins, bin_next,
             )  # fmt: skip
         else:
             n_dead = lanes.act(
                 fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done,
-                None, None, errv, None,
+                None, None, errv, None, None, None,
             )  # fmt: skip
         if n_dead < 0:
             return st.ST_ERROR

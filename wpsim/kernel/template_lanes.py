@@ -273,6 +273,7 @@ def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d,
     tr_i[st.T_RUN, n] = ints[lane, st.RUN]
     tr_i[st.T_STEP, n] = step
     tr_i[st.T_WAYPOINT, n] = ints[lane, st.K]
+    tr_i[st.T_TICK, n] = ints[lane, st.START_TICK] + step
     tr_f[st.T_CROSS, n] = cross
     if level == st.TRACE_CROSS:
         return
@@ -302,6 +303,29 @@ def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d,
             tr_f[st.T_XH, n] = x
             tr_f[st.T_YH, n] = y
             tr_f[st.T_THH, n] = fs[lane, st.TH]
+
+
+@numba.njit(inline="always")
+def bin_sample(ints, lane, ctl, bins, bin_next, a):
+    """Append the bin of |T| = ``a`` (:func:`wpsim.kernel.stages.hist_bin`) to the lane's run's
+    bins in the store ``bins`` (chunks of BIN_CHUNK uint16, linked by ``bin_next``; a new chunk
+    from the free list ``ctl[CTL_BIN_FREE]``, which the caller keeps long enough)."""
+    fill = ints[lane, st.BIN_FILL]
+    tail = ints[lane, st.BIN_TAIL]
+    if fill == st.BIN_CHUNK:
+        c = ctl[st.CTL_BIN_FREE]
+        ctl[st.CTL_BIN_FREE] = bin_next[c]
+        ctl[st.CTL_BIN_N] -= 1
+        bin_next[c] = -1
+        if tail < 0:
+            ints[lane, st.BIN_HEAD] = c
+        else:
+            bin_next[tail] = c
+        ints[lane, st.BIN_TAIL] = c
+        tail = c
+        fill = 0
+    bins[tail, fill] = st.hist_bin(a)
+    ints[lane, st.BIN_FILL] = fill + 1
 
 
 @numba.njit(inline="always")
@@ -356,16 +380,19 @@ def act(
     tr_i,
     errv,
     out_legs,
+    bins,
+    bin_next,
 ):
     """Phase B of lanes [0, m): the lanes finished after it, or −1 for a non-finite command
     (lane in ``ctl[CTL_ERR_LANE]``, the command in ``errv``).
 
-    ``tr_f``, ``tr_i`` and ``out_legs`` are arrays for a logged simulation (the trace rows, at
-    ``ctl[CTL_TRACE_LEVEL]``, when the trace buffer has columns; the per-leg sums when
-    ``out_legs`` has rows) and None otherwise: numba compiles one specialisation of each kind,
-    and prunes the code of the arguments that are None before compiling the other (so the
-    unlogged phase B, what plain simulations run, is the shortest loop body and costs no
-    compile time for the logging)."""
+    ``tr_f``, ``tr_i``, ``out_legs``, ``bins`` and ``bin_next`` are arrays for a logged
+    simulation (the trace rows, at ``ctl[CTL_TRACE_LEVEL]``, when the trace buffer has columns,
+    for the samples ``ctl[CTL_ROW_STEPS]`` and ``ctl[CTL_ROW_TICKS]`` select; the per-leg sums
+    and every sample's |T| bin when ``out_legs`` has rows) and None otherwise: numba compiles
+    one specialisation of each kind, and prunes the code of the arguments that are None before
+    compiling the other (so the unlogged phase B, what plain simulations run, is the shortest
+    loop body and costs no compile time for the logging)."""
     v_r = par[st.P_V_R]
     corridor = par[st.P_CORRIDOR]
     with_safety = par[st.P_SAFETY] != 0.0
@@ -378,6 +405,9 @@ def act(
     if out_legs is not None:
         legs = out_legs.shape[0] > 0
     level = ctl[st.CTL_TRACE_LEVEL]
+    row_steps = ctl[st.CTL_ROW_STEPS]
+    row_ticks = ctl[st.CTL_ROW_TICKS]
+    tick = ctl[st.CTL_TICK]
     tr_n = ctl[st.CTL_TRACE_N]
     done_n = ctl[st.CTL_DONE_N]
     n_dead = 0
@@ -411,7 +441,15 @@ def act(
                 out_legs, ints[lane, st.RUN], ints[lane, st.K] - 1, step, abs(cross), cross, v,
                 dw, v_r, saturated, safe,
             )  # fmt: skip
-        if tr_f is not None and tracing:
+            bin_sample(ints, lane, ctl, bins, bin_next, abs(cross))
+        if (
+            tr_f is not None
+            and tracing
+            and (
+                (row_steps > 0 and step % row_steps == 0)
+                or (row_ticks > 0 and tick % row_ticks == 0)
+            )
+        ):
             trace_row(
                 tr_f,
                 tr_i,
@@ -524,13 +562,15 @@ def advance(fs, ints, dead, m, par, rpar, keys):
 
 
 @numba.njit(nogil=True, _nrt=False)
-def _start(fs, ints, mem, glane, dead, lane, r, queue_args, gains, geometry, keys, rpar):
-    """Start run ``r`` in ``lane``: its start pose (targeting waypoint 1), sums, controller memory
-    and gains, and a realistic robot's state (:func:`wpsim.kernel.stages.init_real`). Once per
-    run, so not inlined (its two call sites would each copy it)."""
+def _start(fs, ints, mem, glane, dead, lane, r, tick, queue_args, gains, geometry, keys, rpar):
+    """Start run ``r`` in ``lane`` at tick ``tick`` (its step 0): its start pose (targeting
+    waypoint 1), sums, controller memory and gains, and a realistic robot's state
+    (:func:`wpsim.kernel.stages.init_real`). Once per run, so not inlined (its two call sites
+    would each copy it)."""
     prow, x0, y0, th0, c0, s0, nlim = queue_args
     xy, seg_cos, seg_sin, count = geometry
     st.init_lane(fs, ints, lane, r, prow, x0, y0, th0, c0, s0, nlim, xy, seg_cos, seg_sin, count)
+    ints[lane, st.START_TICK] = tick
     if REAL:
         st.init_real(fs, ints, lane, keys[r], rpar, rpar[st.R_NOISE] != 0.0)
     for j in range(mem.shape[1]):
@@ -547,6 +587,7 @@ def refill(fs, ints, mem, glane, dead, ctl, queue, queue_args, gains, geometry, 
     m = ctl[st.CTL_M]
     q_next = ctl[st.CTL_Q_NEXT]
     q_end = ctl[st.CTL_Q_END]
+    tick = ctl[st.CTL_TICK]
     n_dead = 0
     for lane in range(m):
         if not dead[lane]:
@@ -555,13 +596,15 @@ def refill(fs, ints, mem, glane, dead, ctl, queue, queue_args, gains, geometry, 
             n_dead += 1
             continue
         _start(
-            fs, ints, mem, glane, dead, lane, queue[q_next], queue_args, gains, geometry, keys, rpar
-        )
+            fs, ints, mem, glane, dead, lane, queue[q_next], tick, queue_args, gains, geometry,
+            keys, rpar,
+        )  # fmt: skip
         q_next += 1
     while m < fs.shape[0] and q_next < q_end:
         _start(
-            fs, ints, mem, glane, dead, m, queue[q_next], queue_args, gains, geometry, keys, rpar
-        )
+            fs, ints, mem, glane, dead, m, queue[q_next], tick, queue_args, gains, geometry,
+            keys, rpar,
+        )  # fmt: skip
         q_next += 1
         m += 1
     ctl[st.CTL_M] = m
@@ -595,8 +638,10 @@ def _compact(fs, ints, mem, glane, dead, ctl):
 def end_of_tick(
     fs, ints, mem, glane, dead, ctl, n_dead, queue, queue_args, gains, geometry, keys, rpar
 ):
-    """After a tick with ``n_dead`` finished lanes: refill them from the queue; with nothing
-    left to start, the finished lanes leave once they are 1/16 of the batch."""
+    """After a tick with ``n_dead`` finished lanes: the clock moves on to the next tick, the
+    finished lanes take the next runs of the queue (starting at it); with nothing left to
+    start, the finished lanes leave once they are 1/16 of the batch."""
+    ctl[st.CTL_TICK] += 1
     if n_dead:
         n_dead = refill(
             fs, ints, mem, glane, dead, ctl, queue, queue_args, gains, geometry, keys, rpar
@@ -670,11 +715,13 @@ def after(
     tr_i,
     errv,
     out_legs,
+    bins,
+    bin_next,
 ):
     """Phases B and C of lanes [0, m) with the batched controller's commands (v_cmd, w_cmd) of
     the lanes at a control update, then refill and compaction. Returns ``ST_ERROR`` for a
     non-finite command (lane in ``ctl[CTL_ERR_LANE]``), else ``ST_IDLE``. The caller makes room
-    in the trace buffer and the buffer of completed runs for m rows first."""
+    in the trace buffer, the buffer of completed runs and the bin store for m rows first."""
     m = ctl[st.CTL_M]
     for lane in range(m):
         if ti[R_DUE, lane]:
@@ -684,12 +731,12 @@ def after(
     if tr_f.shape[1] > 0 or out_legs.shape[0] > 0:  # logged
         n_dead = act(
             fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, tr_f,
-            tr_i, errv, out_legs,
+            tr_i, errv, out_legs, bins, bin_next,
         )  # fmt: skip
     else:
         n_dead = act(
             fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, None,
-            None, errv, None,
+            None, errv, None, None, None,
         )  # fmt: skip
     if n_dead < 0:
         return st.ST_ERROR

@@ -32,7 +32,14 @@ from wpsim.logs import shards
 from wpsim.logs.mcapio import LogError
 from wpsim.logs.reader import LEGS_SCHEMA, RUNS_SCHEMA, TRACE_SCHEMA, Legs, Log, open_file
 from wpsim.logs.schemas import LOG_FORMAT, TOPIC_LEGS, TOPIC_METRICS, TOPIC_RUN, TOPIC_TRACE
-from wpsim.logs.writer import PARTIAL_SUFFIX, BatchSink, SweepLog, partial_path, robot_fields
+from wpsim.logs.writer import (
+    PARTIAL_SUFFIX,
+    BatchSink,
+    RunTable,
+    SweepLog,
+    partial_path,
+    robot_fields,
+)
 
 __all__ = [
     "LEGS_SCHEMA",
@@ -48,6 +55,7 @@ __all__ = [
     "Legs",
     "Log",
     "LogError",
+    "RunTable",
     "SweepLog",
     "open_log",
     "partial_path",

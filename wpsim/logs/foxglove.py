@@ -214,3 +214,60 @@ def scene_update(
         entity += pb.field_bytes(11, line)
         out += pb.field_bytes(2, entity)
     return bytes(out)
+
+
+def scene_update_many(
+    runs: np.ndarray,
+    waypoints: tuple[np.ndarray, np.ndarray, np.ndarray],
+    labels: dict[str, object],
+    controller: str,
+    *,
+    t_ns: int = 0,
+) -> bytes:
+    """:func:`scene_update` for N runs at once, with numpy (the same bytes).
+
+    Args:
+        runs: (N,) run ids.
+        waypoints: (xy, count, row): the polylines, (P, M, 2) mm and (P,) waypoints each, and
+            (N,) each run's row among them.
+        labels: metadata of every entity, key -> a string shared by all or (N,) strings.
+        controller: picks the line color.
+        t_ns: the entities' timestamp, ns.
+    """
+    ragged = pb.Ragged
+    n = int(np.asarray(runs).shape[0])
+    xy, count, row = waypoints
+    r, g, b = CONTROLLER_COLORS.get(controller, (0.6, 0.6, 0.6))
+    rgba = pb.field_double(1, r) + pb.field_double(2, g) + pb.field_double(3, b)
+    color = pb.field_bytes(6, rgba + pb.field_double(4, 0.8))
+    line_head = pb.field_varint(1, 0) + pb.field_double(3, 2.0) + pb.field_varint(4, 1)
+    common = _timestamp(1, t_ns) + pb.field_string(2, FRAME)
+    lifetime = pb.field_bytes(4, b"")
+    # the points of each polyline (27 bytes each), then gathered per run
+    m = xy.shape[1]
+    rec = np.zeros((xy.shape[0], m), _POINT_DTYPE)
+    rec["k"] = (5 << 3) | pb.WIRE_LEN
+    rec["n"] = 27
+    rec["tx"] = (1 << 3) | pb.WIRE_I64
+    rec["ty"] = (2 << 3) | pb.WIRE_I64
+    rec["tz"] = (3 << 3) | pb.WIRE_I64
+    rec["x"] = xy[:, :, 0] * MM
+    rec["y"] = xy[:, :, 1] * MM
+    points = ragged.rows(rec.view(np.uint8).reshape(xy.shape[0], m, -1), count).take(row)
+    line = pb.concat([ragged.same(line_head, n), points, ragged.same(color, n)])
+    ids = ragged.strings(np.strings.add("run-", np.asarray(runs).astype(np.str_)))
+    parts = [ragged.same(common, n), pb.length_delimited(3, ids), ragged.same(lifetime, n)]
+    for key, value in labels.items():
+        if np.ndim(value) == 0:
+            kv = ragged.same(pb.field_string(1, key) + pb.field_string(2, str(value)), n)
+        else:
+            kv = pb.concat(
+                [
+                    ragged.same(pb.field_string(1, key), n),
+                    pb.length_delimited(2, ragged.strings(value)),
+                ]
+            )
+        parts.append(pb.length_delimited(6, kv))
+    parts.append(pb.length_delimited(11, line))
+    entities = pb.length_delimited(2, pb.concat(parts))
+    return entities.data.tobytes()

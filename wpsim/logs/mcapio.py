@@ -56,7 +56,6 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
-    MessageIndex,
     Metadata,
     MetadataIndex,
     Schema,
@@ -248,8 +247,35 @@ class _Chunk:
     start: int = 0
     end: int = 0
     count: int = 0
-    index: dict[int, list[tuple[int, int]]] = field(default_factory=dict)
+    #: per channel, its messages' (log time, offset) pairs: single pairs, or (k, 2) uint64
+    #: arrays of the messages added at once
+    index: dict[int, list[tuple[int, int] | np.ndarray]] = field(default_factory=dict)
     releases: list[Callable[[], None]] = field(default_factory=list)
+
+
+#: A Message record's header: opcode, record length, channel, sequence, log and publish time.
+_MSG_DTYPE = np.dtype(
+    [
+        ("op", "u1"),
+        ("len", "<u8"),
+        ("channel", "<u2"),
+        ("seq", "<u4"),
+        ("log", "<u8"),
+        ("pub", "<u8"),
+    ]
+)
+assert _MSG_DTYPE.itemsize == MESSAGE_HEADER_SIZE
+
+
+def _message_index(channel_id: int, entries: list[tuple[int, int] | np.ndarray]) -> bytes:
+    """A MessageIndex record (as the ``mcap`` package's ``MessageIndex.write`` lays it out)."""
+    pairs = (
+        np.concatenate([np.asarray(e, dtype="<u8").reshape(-1, 2) for e in entries])
+        if entries
+        else np.zeros((0, 2), "<u8")
+    )
+    body = struct.pack("<HI", channel_id, pairs.nbytes) + pairs.astype("<u8").tobytes()
+    return _REC.pack(Opcode.MESSAGE_INDEX, len(body)) + body
 
 
 class McapWriter:
@@ -365,7 +391,7 @@ class McapWriter:
         index_start = self._pos
         for channel_id in sorted(chunk.index):
             offsets[channel_id] = self._pos
-            self._write(_serialize(MessageIndex(channel_id, chunk.index[channel_id])))
+            self._write(_message_index(channel_id, chunk.index[channel_id]))
         self._chunk_indexes.append(
             ChunkIndex(
                 message_start_time=chunk.start,
@@ -429,6 +455,11 @@ class McapWriter:
         record = _serialize(Metadata(name=name, metadata=dict(data)))
         self._submit(self._write_metadata, name, record)
 
+    def add_metadata_record(self, name: str, record: bytes) -> None:
+        """A Metadata record serialized by the caller (opcode, length, name, map), written at
+        once, outside chunks, and listed in the summary's metadata index under ``name``."""
+        self._submit(self._write_metadata, name, record)
+
     def add_message(
         self,
         channel_id: int,
@@ -476,6 +507,70 @@ class McapWriter:
         self._message_counts[channel_id] = self._message_counts.get(channel_id, 0) + 1
         self._t_min = log_time if self._t_min is None else min(self._t_min, log_time)
         self._t_max = max(self._t_max, log_time)
+
+    def add_messages(
+        self, channel_id: int, log_times: np.ndarray, data: np.ndarray, offsets: np.ndarray
+    ) -> None:
+        """Append N messages of one channel at once: message i at ``log_times[i]`` holding
+        ``data[offsets[i]:offsets[i + 1]]`` (``data`` uint8, ``offsets`` (N + 1,)). The same
+        records, chunks and index as N calls of :meth:`add_message` (a chunk is closed where
+        one of them would close it); the header of every message is built with numpy."""
+        self._check()
+        times = np.asarray(log_times, dtype=np.int64)
+        n = times.shape[0]
+        if n == 0:
+            return
+        if times[0] < self._t_max or (np.diff(times) < 0).any() or times[0] < 0:
+            raise ValueError(
+                "message log times must not decrease (MCAP readers replay a file in time order)"
+            )
+        data = np.ascontiguousarray(data, dtype=np.uint8)
+        offsets = np.asarray(offsets, dtype=np.int64)
+        lengths = np.diff(offsets)
+        sizes = MESSAGE_HEADER_SIZE + lengths
+        pos = 0
+        while pos < n:
+            if self._chunk.size >= self._chunk_size:
+                self.close_chunk()
+            chunk = self._chunk
+            rest = sizes[pos:]
+            before = chunk.size + np.cumsum(rest) - rest  # the chunk's size before each one
+            k = max(1, int(np.searchsorted(before, self._chunk_size, side="left")))
+            end = pos + k
+            seq0 = self._sequence[channel_id]
+            self._sequence[channel_id] = seq0 + k
+            head = np.empty(k, _MSG_DTYPE)
+            head["op"] = Opcode.MESSAGE
+            head["len"] = 2 + 4 + 8 + 8 + lengths[pos:end]
+            head["channel"] = channel_id
+            head["seq"] = np.arange(seq0, seq0 + k)
+            head["log"] = times[pos:end]
+            head["pub"] = times[pos:end]
+            body = data[offsets[pos] : offsets[end]]
+            out = np.empty(int(sizes[pos:end].sum()), np.uint8)
+            starts = np.concatenate([[0], np.cumsum(sizes[pos:end])[:-1]])
+            hidx = (starts[:, None] + np.arange(MESSAGE_HEADER_SIZE)[None, :]).reshape(-1)
+            out[hidx] = head.view(np.uint8)
+            mask = np.ones(out.shape[0], bool)
+            mask[hidx] = False
+            out[mask] = body
+            entries = np.stack([times[pos:end], chunk.size + starts], axis=1).astype(np.uint64)
+            chunk.index.setdefault(channel_id, []).append(entries)
+            chunk.parts.append(memoryview(out))
+            if chunk.count == 0:
+                chunk.start = int(times[pos])
+                chunk.end = int(times[end - 1])
+            else:
+                chunk.start = min(chunk.start, int(times[pos]))
+                chunk.end = max(chunk.end, int(times[end - 1]))
+            chunk.size += out.shape[0]
+            chunk.count += k
+            self._message_count += k
+            self._message_counts[channel_id] = self._message_counts.get(channel_id, 0) + k
+            t_lo = int(times[pos])
+            self._t_min = t_lo if self._t_min is None else min(self._t_min, t_lo)
+            self._t_max = max(self._t_max, int(times[end - 1]))
+            pos = end
 
     def close_chunk(self) -> None:
         """Hand the current chunk to the worker (compressed and written in the background)."""

@@ -397,3 +397,177 @@ def decode_fixed(msg: MessageType, data: bytes) -> np.ndarray | None:
         if (rec[f"tag_{name}"] != want).any():
             return None
     return rec
+
+
+# --------------------------------------------------------------------------- many messages
+
+
+@dataclass(frozen=True, slots=True)
+class Ragged:
+    """N variable-length byte strings in one buffer: string i is
+    ``data[offsets[i]:offsets[i + 1]]`` (``offsets`` (N + 1,) int64, from 0)."""
+
+    data: np.ndarray
+    offsets: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.offsets.shape[0]) - 1
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return np.diff(self.offsets)
+
+    def __getitem__(self, i: int) -> bytes:
+        return self.data[self.offsets[i] : self.offsets[i + 1]].tobytes()
+
+    def take(self, index: np.ndarray) -> Ragged:
+        """The strings ``index`` (M,), in that order."""
+        index = np.asarray(index, dtype=np.int64)
+        lengths = self.lengths[index]
+        total = int(lengths.sum())
+        starts = self.offsets[index]
+        out_off = np.zeros(index.shape[0] + 1, np.int64)
+        np.cumsum(lengths, out=out_off[1:])
+        idx = np.repeat(starts - out_off[:-1], lengths) + np.arange(total)
+        return Ragged(self.data[idx], out_off)
+
+    @classmethod
+    def of(cls, data: np.ndarray, lengths: np.ndarray) -> Ragged:
+        offsets = np.zeros(len(lengths) + 1, np.int64)
+        np.cumsum(lengths, out=offsets[1:])
+        return cls(np.ascontiguousarray(data, dtype=np.uint8), offsets)
+
+    @classmethod
+    def same(cls, value: bytes, n: int) -> Ragged:
+        """``value`` N times."""
+        data = np.tile(np.frombuffer(value, np.uint8), n)
+        return cls.of(data, np.full(n, len(value), np.int64))
+
+    @classmethod
+    def strings(cls, values: object) -> Ragged:
+        """The UTF-8 bytes of N strings (a numpy string array or a sequence of str), with
+        numpy's vectorised string functions."""
+        arr = np.asarray(values, dtype=np.str_)
+        if arr.size == 0:
+            return cls(np.zeros(0, np.uint8), np.zeros(1, np.int64))
+        raw = np.strings.encode(arr, "utf-8")
+        lengths = np.strings.str_len(raw).astype(np.int64)
+        width = raw.dtype.itemsize
+        if width == 0:
+            return cls(np.zeros(0, np.uint8), np.zeros(arr.size + 1, np.int64))
+        table = np.frombuffer(raw.tobytes(), np.uint8).reshape(arr.size, width)
+        return cls.of(table[np.arange(width)[None, :] < lengths[:, None]], lengths)
+
+    @classmethod
+    def rows(cls, table: np.ndarray, counts: np.ndarray) -> Ragged:
+        """The first ``counts[i]`` items (each ``table.shape[2:]`` little-endian values) of row i
+        of ``table`` (N, W, ...), as bytes."""
+        table = np.ascontiguousarray(table)
+        n, w = table.shape[:2]
+        item = table.dtype.itemsize * int(np.prod(table.shape[2:], dtype=np.int64))
+        flat = table.reshape(n, w, -1).view(np.uint8).reshape(n, w * item)
+        keep = np.arange(w * item)[None, :] < (np.asarray(counts) * item)[:, None]
+        return cls.of(flat[keep], np.asarray(counts, dtype=np.int64) * item)
+
+
+def _varints(values: np.ndarray) -> Ragged:
+    """The base-128 varints of (N,) values (uint64 bit patterns: negative int64 as two's
+    complement, as :func:`varint`)."""
+    v = np.asarray(values).astype(np.int64).view(np.uint64)
+    n = v.shape[0]
+    size = np.ones(n, np.int64)
+    for k in range(1, 10):
+        size += v >= (np.uint64(1) << np.uint64(7 * k))
+    out = np.zeros((n, 10), np.uint8)
+    for k in range(10):
+        byte = (v >> np.uint64(7 * k)) & np.uint64(0x7F)
+        more = size > k + 1
+        out[:, k] = (byte | np.where(more, np.uint64(0x80), np.uint64(0))).astype(np.uint8)
+    keep = np.arange(10)[None, :] < size[:, None]
+    return Ragged.of(out[keep], size)
+
+
+def concat(parts: list[Ragged]) -> Ragged:
+    """String i of the result is the concatenation of string i of every part, in order."""
+    n = parts[0].n
+    lengths = np.zeros(n, np.int64)
+    for p in parts:
+        lengths += p.lengths
+    out = Ragged.of(np.empty(int(lengths.sum()), np.uint8), lengths)
+    pos = out.offsets[:-1].copy()
+    for p in parts:
+        size = p.lengths
+        total = int(size.sum())
+        if total:
+            idx = np.repeat(pos - p.offsets[:-1], size) + np.arange(total)
+            out.data[idx] = p.data[p.offsets[0] : p.offsets[0] + total]
+        pos += size
+    return out
+
+
+def length_delimited(number: int, payload: Ragged) -> Ragged:
+    """Field ``number`` (wire type LEN) holding each payload: tag, varint length, payload."""
+    return concat(
+        [Ragged.same(tag(number, WIRE_LEN), payload.n), _varints(payload.lengths), payload]
+    )
+
+
+def encode_many(msg: MessageType, values: dict[str, object], n: int) -> Ragged:
+    """N flat messages at once, laid out as :func:`encode` lays out each (every field, in
+    field order, scalars written even when zero): ``values[name]`` is a scalar or string
+    shared by all (or a list of str for a repeated string field), or per message: an (N,)
+    array (of str for a string field), an (N, K) array for a repeated numeric field, or a
+    :class:`Ragged` of the fields' payloads (the packed values' bytes, or a string's)."""
+    parts: list[Ragged] = []
+    for name, kind, repeated, key in _plan(msg):
+        try:
+            value = values[name]
+        except KeyError:
+            raise KeyError(f"{msg.full_name}: no value for field {name!r}") from None
+        if isinstance(value, Ragged):
+            if kind == "string" or repeated:
+                parts.append(length_delimited(_field_number(msg, name), value))
+                continue
+            raise TypeError(f"{msg.full_name}.{name}: a Ragged for a scalar field")
+        shared = np.ndim(value) == 0 or (repeated and kind == "string" and _is_str_list(value))
+        if shared:
+            one = encode(MessageType(msg.full_name, (msg.field(name),)), {name: value})
+            parts.append(Ragged.same(one, n))
+            continue
+        arr = np.asarray(value)
+        if repeated:
+            if kind not in _NUMPY:
+                raise TypeError(f"{msg.full_name}.{name}: per-message repeated {kind}")
+            arr = np.ascontiguousarray(arr, dtype=_NUMPY[kind]).reshape(n, -1)
+            payload = Ragged.rows(arr, np.full(n, arr.shape[1], np.int64))
+            parts.append(length_delimited(_field_number(msg, name), payload))
+        elif kind == "string":
+            parts.append(length_delimited(_field_number(msg, name), Ragged.strings(arr)))
+        elif kind in _PACK:
+            rec = np.empty(n, np.dtype([("k", "u1", (len(key),)), ("v", _NUMPY_SCALAR[kind])]))
+            rec["k"] = np.frombuffer(key, np.uint8)
+            rec["v"] = arr
+            parts.append(Ragged.of(rec.view(np.uint8), np.full(n, rec.dtype.itemsize)))
+        elif kind in ("uint32", "uint64", "int32", "int64", "bool"):
+            parts.append(Ragged.same(key, n))
+            parts.append(_varints(arr.astype(np.int64) if kind != "uint64" else arr))
+        else:
+            raise TypeError(f"{msg.full_name}.{name}: unsupported type {kind}")
+    return concat(parts)
+
+
+_NUMPY_SCALAR = {"double": "<f8", "fixed64": "<u8", "fixed32": "<u4"}
+
+
+def _is_str_list(value: object) -> bool:
+    return isinstance(value, list | tuple) and all(isinstance(v, str) for v in value)
+
+
+@functools.cache
+def _numbers(msg: MessageType) -> dict[str, int]:
+    return {f.name: f.number for f in msg.fields}
+
+
+def _field_number(msg: MessageType, name: str) -> int:
+    return _numbers(msg)[name]

@@ -26,15 +26,19 @@ tick early when a run starts a tick's rows), and each later row one tick per ste
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import json
 import os
+import threading
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from wpsim._types import I64
+from wpsim.kernel import stages as st
 from wpsim.kernel.safety import DEFAULT_CORRIDOR
-from wpsim.legs import ClosedLegs, LegHistograms, LegStatistics, leg_columns
+from wpsim.legs import ClosedLegs, LegStatistics, leg_columns, leg_histograms
 from wpsim.logs import codec, foxglove, schemas
 from wpsim.logs import protobuf as pb
 from wpsim.logs.mcapio import CHUNK_SIZE, ZSTD_LEVEL, McapWriter, SerialWorker
@@ -122,6 +126,113 @@ def robot_fields(
     return out
 
 
+class RunTable:
+    """A batch's ``wpsim.RunInfo`` messages as columns, one row per lane (N runs), to be encoded
+    all at once (:func:`wpsim.logs.protobuf.encode_many`).
+
+    Args:
+        columns: every field of ``wpsim.RunInfo`` but ``waypoints_x``, ``waypoints_y`` and
+            ``turn_angles``, each either shared by the batch (a number or a string;
+            ``gain_names`` a list of str) or per run: (N,) values (strings for a string field),
+            ``gains`` (N, K). ``corridor`` defaults to the safety metrics' default.
+        xy, count, row: the runs' polylines, (P, M, 2) mm with each one's last waypoint repeated
+            past its end, (P,) waypoints each, and (N,) each run's polyline.
+        turn_angles: (P, max(M − 2, 0)) each polyline's signed turns, rad (its first
+            count − 2), or a :class:`~wpsim.logs.protobuf.Ragged` of each run's packed turns.
+    """
+
+    def __init__(
+        self,
+        columns: dict[str, object],
+        xy: np.ndarray,
+        count: np.ndarray,
+        row: np.ndarray,
+        turn_angles: np.ndarray | pb.Ragged,
+    ) -> None:
+        self.columns = {"corridor": DEFAULT_CORRIDOR, **columns}
+        self.xy = np.asarray(xy, dtype=np.float64)
+        self.count = np.asarray(count, dtype=np.int64)
+        self.row = np.asarray(row, dtype=np.int64)
+        self.n = int(self.row.shape[0])
+        self._turns = turn_angles
+        missing = [
+            f.name
+            for f in schemas.RUN_INFO.fields
+            if f.name not in self.columns and f.name not in _WAYPOINT_FIELDS
+        ]
+        if missing:
+            raise KeyError(f"wpsim.RunInfo: no value for field(s) {', '.join(missing)}")
+
+    @classmethod
+    def from_dicts(cls, infos: Sequence[dict[str, object]]) -> RunTable:
+        """The table of RunInfo dicts (one per lane, in lane order; for logs made by hand)."""
+        infos = [{"corridor": DEFAULT_CORRIDOR, **i} for i in infos]
+        wps = [
+            np.column_stack([np.asarray(i["waypoints_x"]), np.asarray(i["waypoints_y"])])
+            for i in infos
+        ]
+        n = len(infos)
+        m = max(len(w) for w in wps)
+        xy = np.zeros((n, m, 2))
+        for j, w in enumerate(wps):
+            xy[j, : len(w)] = w
+            xy[j, len(w) :] = w[-1]
+        columns: dict[str, object] = {}
+        for f in schemas.RUN_INFO.fields:
+            if f.name in _WAYPOINT_FIELDS:
+                continue
+            values = [i[f.name] for i in infos]
+            if f.repeated and f.type == "string":
+                if any(list(v) != list(values[0]) for v in values):  # type: ignore[call-overload]
+                    raise ValueError(f"runs of one batch differ in {f.name}")
+                columns[f.name] = [str(v) for v in values[0]]  # type: ignore[union-attr]
+            elif f.repeated:  # (converted when encoded: on the batch's thread)
+                columns[f.name] = np.array(values, dtype=object).reshape(n, -1)
+            elif f.type == "string":
+                columns[f.name] = np.array([str(v) for v in values], dtype=np.str_)
+            else:
+                columns[f.name] = np.array(values)
+        turns = [np.ascontiguousarray(i["turn_angles"], dtype="<f8") for i in infos]
+        packed = pb.Ragged.of(
+            np.concatenate([t.view(np.uint8) for t in turns]), np.array([t.nbytes for t in turns])
+        )
+        return cls(columns, xy, np.array([len(w) for w in wps]), np.arange(n), packed)
+
+    def value(self, name: str) -> np.ndarray:
+        """(N,) the column ``name``, per run."""
+        v = self.columns[name]
+        return np.broadcast_to(np.asarray(v), (self.n,)) if np.ndim(v) == 0 else np.asarray(v)
+
+    def shared(self, name: str) -> object:
+        """The value of ``name`` that every run of the batch shares (ValueError otherwise)."""
+        v = self.columns[name]
+        if np.ndim(v) == 0:
+            return v.item() if isinstance(v, np.generic) else v
+        values = np.unique(np.asarray(v).astype(str))
+        if values.shape[0] > 1:
+            raise ValueError(f"its runs differ in {name} ({sorted(values.tolist())})")
+        return np.asarray(v).reshape(-1)[0].item()
+
+    def waypoints(self, lane: int) -> np.ndarray:
+        """(M_i, 2) the waypoints of run ``lane``, mm."""
+        p = self.row[lane]
+        return self.xy[p, : self.count[p]]
+
+    def encoded(self) -> pb.Ragged:
+        """Every run's RunInfo message, in lane order."""
+        xs = pb.Ragged.rows(self.xy[:, :, 0], self.count).take(self.row)
+        ys = pb.Ragged.rows(self.xy[:, :, 1], self.count).take(self.row)
+        if isinstance(self._turns, pb.Ragged):
+            turns = self._turns
+        else:
+            turns = pb.Ragged.rows(self._turns, np.maximum(self.count - 2, 0)).take(self.row)
+        values = {**self.columns, "waypoints_x": xs, "waypoints_y": ys, "turn_angles": turns}
+        return pb.encode_many(schemas.RUN_INFO, values, self.n)
+
+
+_WAYPOINT_FIELDS = ("waypoints_x", "waypoints_y", "turn_angles")
+
+
 #: The trace fields a sink keeps of each hand-over (the rest it does not need).
 _KEPT = ("x", "y", "heading", "v_cmd", "omega_cmd", "waypoint")
 
@@ -132,10 +243,14 @@ class BatchSink:
     messages (one per pose tick, every robot in flight), per-leg statistics into LegSummaries
     messages, and (:meth:`complete`) each run's metrics as it completes.
 
-    The calls only copy what they are given and queue it: the encoding runs on the log's own
-    thread (:class:`SweepLog`), in call order, while the simulation goes on. ``rows`` counts
-    the robot-steps recorded and ``running`` the rows of the last call, which a progress display
-    can read.
+    The calls only copy what they are given and queue it. The batch's own thread then does the
+    work (the clock, the |T| histograms, the trace encoding, the legs), in call order, while
+    the simulation goes on, and leaves what the file gets as a script of writes (messages at
+    ticks of the batch, chunk ends) that the log plays into the file in batch order
+    (:class:`SweepLog`): so several batches may be simulated at once, on several cores, and the
+    file is the one a sweep of one batch after the other writes, byte for byte. ``rows``
+    counts the robot-steps recorded and ``running`` the rows of the last call, which a progress
+    display can read.
 
     The legs' statistics come from one of two places. With ``kernel_legs`` (a sweep: the
     simulator computes each run's per-leg sums as it steps, ``wpsim.sim.simulate(legs=...)``,
@@ -149,7 +264,7 @@ class BatchSink:
         self,
         log: SweepLog,
         batch: int,
-        infos: Sequence[dict[str, object]],
+        table: RunTable,
         dt: float,
         pose_every: int,
         pose_channel: int | None,
@@ -157,11 +272,12 @@ class BatchSink:
     ) -> None:
         self._log = log
         self.batch = int(batch)
-        self._run_ids = np.array([int(i["run"]) for i in infos], dtype=np.int64)
+        self.table = table
+        self._run_ids = np.asarray(table.value("run"), dtype=np.int64).copy()
         self._dt = float(dt)
-        self._origin = 0  # log time of tick 0, ns (set on the log thread)
+        self._origin = 0  # log time of tick 0, ns (set when the log plays the batch's start)
         self._stride = log.stride
-        self._model = str(infos[0].get("robot_model", schemas.IDEAL))
+        self._model = str(table.shared("robot_model"))
         n = self._run_ids.shape[0]
         self._start_tick = np.full(n, -1, np.int64)
         self._tick = 0  # the latest tick seen
@@ -171,18 +287,13 @@ class BatchSink:
         self._pending: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.kernel_legs = bool(kernel_legs)
         self._legs: LegStatistics | None = None
-        self._hist: LegHistograms | None = None
-        if self.kernel_legs:
-            self._hist = LegHistograms(n)
-        else:
+        if not self.kernel_legs:
+            robot = {k: table.shared(k) for k in (*ROBOT_FIELDS, "dt", "tolerance", "integrator")}
             self._legs = LegStatistics(
-                [
-                    np.column_stack([np.asarray(i["waypoints_x"]), np.asarray(i["waypoints_y"])])
-                    for i in infos
-                ],
-                robot_parameters(infos[0]),
+                [table.waypoints(j) for j in range(n)],
+                robot_parameters(robot),
                 ideal=self._model == schemas.IDEAL,
-                corridor=float(infos[0].get("corridor", DEFAULT_CORRIDOR)),  # type: ignore[arg-type]
+                corridor=float(table.shared("corridor")),  # type: ignore[arg-type]
             )
         self._closed = ClosedLegs()
         self.rows = 0
@@ -193,10 +304,13 @@ class BatchSink:
             self._kept = None
         else:
             self._kept = set(_KEPT) | ({"x_e", "y_e"} if self._stride > 1 else set())
-        #: The trace fields this sink reads (:class:`wpsim.sim.TraceSink`), None for all.
+        #: The trace fields and rows this sink reads (:class:`wpsim.sim.TraceSink`): None and
+        #: every row (rows made by hand), or, with ``kernel_legs``, the trace's columns of the
+        #: trace's steps and the pose of the Foxglove pose ticks.
         self.trace_fields: frozenset[str] | None = None
+        self.trace_rows = (1, 0)
         if self.kernel_legs:
-            wanted = {"cross_track"}  # the legs' |T| histograms
+            wanted: set[str] = set()
             if self._pose_every:
                 wanted |= {"x", "y", "heading"}
             if self._stride:
@@ -205,25 +319,46 @@ class BatchSink:
                 else:
                     wanted |= self._kept
             self.trace_fields = frozenset(wanted - {"waypoint", "t"})
+            self.trace_rows = (self._stride, self._pose_every if self._stride != 1 else 0)
+        # the script the log plays into the file (appended here, taken by the log's thread)
+        self._script: collections.deque[tuple] = collections.deque()
+        self._buffered = 0  # bytes of the script not played yet (about)
+        self._worker = SerialWorker(f"wpsim-batch{self.batch}", 4)
+        self._ended = False  # end_batch has run: the batch's thread is done
+        self._played = threading.Event()  # the log has played the batch's end
+
+    # -- the batch's thread and its script
+    def _submit(self, fn: Callable[..., object], *args: object) -> None:
+        """Run ``fn(*args)`` on the batch's thread, after everything submitted before."""
+        self._log._raise()
+        self._raise()
+        self._worker.submit(fn, *args)
+
+    def _raise(self) -> None:
+        error = self._worker.take_error()
+        if error is not None:
+            raise RuntimeError(f"{self._log.partial}: writing the log failed: {error}") from error
+
+    def _put(self, *op: object, size: int = 0) -> None:
+        """(On the batch's thread.) Append a write to the script; wait while the batch is not
+        the one being played and its script holds more than :data:`SCRIPT_BYTES`."""
+        self._buffered += size
+        self._script.append(op)
+        self._log._wake()
+        if size and self._buffered > SCRIPT_BYTES:
+            self._log._wait_turn(self)
 
     # -- the clock
     def _ticks(self, run: I64, step: I64, given: np.ndarray | None) -> I64:
         """The kernel tick of each row (``given`` when the simulator hands it over, else
         derived; see the module docstring); sets the start tick of runs seen the first time."""
-        start = self._start_tick[run]
-        new = start < 0
-        if given is not None:
-            ticks = np.asarray(given, dtype=np.int64)
-            if new.any():
-                self._start_tick[run[new]] = ticks[new] - step[new]
-        else:
-            if new.any():
-                known = np.where(new, -1, start + step)
-                latest = np.maximum.accumulate(np.maximum(known, self._tick))
-                lanes, first = np.unique(run[new], return_index=True)
-                idx = np.flatnonzero(new)[first]
-                self._start_tick[lanes] = latest[idx] - step[idx]
-            ticks = self._start_tick[run] + step
+        if given is None:
+            ticks, self._tick = codec.row_ticks(run, step, self._start_tick, self._tick)
+            return ticks
+        ticks = np.asarray(given, dtype=np.int64)
+        new = self._start_tick[run] < 0
+        if new.any():
+            self._start_tick[run[new]] = ticks[new] - step[new]
         if ticks.size:
             self._tick = max(self._tick, int(ticks.max()))
         return ticks
@@ -244,14 +379,9 @@ class BatchSink:
             name: np.array(value, copy=True)
             for name, value in fields.items()
             if name != "t"
-            and (
-                self._kept is None
-                or name in self._kept
-                or name not in schemas.FLOAT_COLUMNS
-                or (self.kernel_legs and name == "cross_track")
-            )
+            and (self._kept is None or name in self._kept or name not in schemas.FLOAT_COLUMNS)
         }
-        self._log._submit(
+        self._submit(
             self._rows,
             np.array(run, dtype=np.int64, copy=True),
             np.array(step, dtype=np.int64, copy=True),
@@ -259,26 +389,20 @@ class BatchSink:
         )
 
     def _rows(self, run: I64, step: I64, fields: dict[str, np.ndarray]) -> None:
-        """(On the log thread.) Encode one hand-over of rows."""
-        given = fields.pop("tick", None)
-        if given is None:
-            ticks, self._tick = codec.row_ticks(run, step, self._start_tick, self._tick)
-        else:
-            ticks = self._ticks(run, step, given)
+        """(On the batch's thread.) One hand-over of rows."""
+        ticks = self._ticks(run, step, fields.pop("tick", None))
         self._flush_poses(below=int(ticks.min()))
         groups = None
         if self._stride:
             # trace blocks and poses in chunks of their own: a reader of either skips the other
             groups = codec.group_by_key(run)
-            self._log._writer.close_chunk()
+            self._put("close")
             self._write_trace(run, step, ticks, fields, groups)
-            self._log._writer.close_chunk()
-        if self._hist is not None:
-            self._hist.add(run, fields["waypoint"], fields["cross_track"])
-        else:
+            self._put("close")
+        if self._legs is not None:  # rows made by hand: measure the legs on them
             order, seg_lane, seg_start = codec.group_by_key(run) if groups is None else groups
             self._closed.add(
-                self._legs.add(order, seg_lane, seg_start, self._run_ids[seg_lane], step, fields)  # type: ignore[union-attr]
+                self._legs.add(order, seg_lane, seg_start, self._run_ids[seg_lane], step, fields)
             )
         if self._poses is not None:
             self._add_poses(ticks, fields)
@@ -300,7 +424,7 @@ class BatchSink:
         given = tuple(c for c in (*schemas.FLOAT_COLUMNS, *schemas.INT_COLUMNS) if c in fields)
         extra = tuple(c for c in fields if c not in given)
         names = schemas.primary_columns(self._model, self._stride, given + extra)
-        self._log._columns.update(c for c in extra if c in names)
+        columns = tuple(c for c in extra if c in names)
         limit = self._log.block_rows
         for lo in range(0, run.shape[0], limit):
             hi = min(run.shape[0], lo + limit)
@@ -325,8 +449,7 @@ class BatchSink:
                 order,
                 cols,
             )
-            t = self._time(int(ticks[lo:hi].min()))
-            self._log._emit(self._log._trace_channel, t, [data])
+            self._put("trace", int(ticks[lo:hi].min()), data, columns, size=data.nbytes)
 
     # -- poses
     def _add_poses(self, ticks: I64, fields: dict[str, np.ndarray]) -> None:
@@ -350,75 +473,93 @@ class BatchSink:
                     np.concatenate([h0, ph]),
                 )
             else:
-                self._pose_message(t0, x0, y0, h0)
+                self._put("pose", t0, x0, y0, h0, size=24 * x0.size)
         if len(cuts) > 2:
-            times = [max(self._time(int(tk[c])), self._log._last) for c in cuts[:-2]]
-            data = self._poses.encode_many(times, cuts[:-1], x, y, h)  # type: ignore[union-attr]
-            for t, message in zip(times, data, strict=True):
-                self._log._emit(self._pose_channel, t, [message])  # type: ignore[arg-type]
+            ticks_at = [int(tk[c]) for c in cuts[:-2]]
+            self._put("poses", ticks_at, cuts[:-1], x, y, h, size=24 * x.size)
         self._pending = (t_last, px, py, ph)
 
     def _flush_poses(self, below: int | None = None) -> None:
         if self._pending is not None and (below is None or self._pending[0] < below):
-            self._pose_message(*self._pending)
+            t0, x0, y0, h0 = self._pending
+            self._put("pose", t0, x0, y0, h0, size=24 * x0.size)
             self._pending = None
 
-    def _pose_message(self, tick: int, x: np.ndarray, y: np.ndarray, h: np.ndarray) -> None:
-        t = max(self._time(tick), self._log._last)
-        data = self._poses.encode(t, x, y, h)  # type: ignore[union-attr]
-        self._log._emit(self._pose_channel, t, [data])  # type: ignore[arg-type]
-
     # -- completions
-    def complete(self, index: I64, metrics: RunMetrics, legs: np.ndarray | None = None) -> None:
+    def complete(self, index: I64, metrics: RunMetrics, legs: object = None) -> None:
         """Log runs that have completed (``index``: their lanes in the batch; ``metrics``:
         theirs, in that order): their last legs, then their metrics, after every trace row
         so far; once written, a kill leaves those runs complete in the file. It fits
         :func:`wpsim.sim.simulate`'s ``on_complete``. :meth:`SweepLog.end_batch` then logs only
-        the runs not completed here. With ``kernel_legs``, ``legs`` are the runs' per-leg sums
-        ((R, M, N_LEG), :data:`wpsim.sim.LegsCallback`)."""
+        the runs not completed here. With ``kernel_legs``, ``legs`` is the simulator's
+        :class:`wpsim.sim.LegHandover` of those runs (their per-leg sums, |T| bins and start
+        ticks, the kernel's tick)."""
         index = np.array(index, dtype=np.int64, copy=True)
         if self.kernel_legs and legs is None:
             raise ValueError(f"batch {self.batch}: completed runs without their per-leg sums")
         self._completed[index] = True
-        self._log._submit(self._complete, index, metrics, legs)
+        self._submit(self._complete, index, metrics, legs)
 
-    def _complete(self, index: I64, metrics: RunMetrics, sums: np.ndarray | None) -> None:
+    def _complete(self, index: I64, metrics: RunMetrics, handover: object) -> None:
         run_ids = self._run_ids[index]
-        if self._hist is not None:
-            sizes, bins, counts = self._hist.take(index)
-            cols, extra = leg_columns(run_ids, sums)  # type: ignore[arg-type]
-            if sizes.shape[0] != cols["run"].shape[0]:
-                raise ValueError(
-                    f"batch {self.batch}: {cols['run'].shape[0]} legs but {sizes.shape[0]} "
-                    "histograms (rows missing?)"
+        if handover is not None:
+            sums = handover.sums  # type: ignore[attr-defined]
+            self._start_tick[index] = handover.start  # type: ignore[attr-defined]
+            self._tick = max(self._tick, int(handover.tick))  # type: ignore[attr-defined]
+            cols, extra = leg_columns(run_ids, sums)
+            n_legs = (sums[:, :, st.LG_SAMPLES] > 0).sum(axis=1)
+            try:
+                sizes, bins, counts = leg_histograms(
+                    handover.bins,  # type: ignore[attr-defined]
+                    handover.counts,  # type: ignore[attr-defined]
+                    n_legs,
+                    cols["samples"],
                 )
+            except ValueError as exc:
+                raise ValueError(f"batch {self.batch}: {exc}") from None
             legs = (cols, sizes, bins, counts, extra) if sizes.shape[0] else None
         else:
             closed, safety = self._legs.close(index, run_ids)  # type: ignore[union-attr]
             self._closed.add(closed)
             legs = self._closed.take(run_ids, safety)
-        self._log._writer.close_chunk()  # legs, then metrics: small chunks of their own
+        self._put("close")  # legs, then metrics: small chunks of their own
         if legs is not None:
             data = schemas.encode_legs(*legs)
-            self._log._emit(self._log._legs_channel, self._time(self._tick), [data])
-            self._log._writer.close_chunk()
-        self._log._write_metrics(self, index, metrics)
+            self._put("legs", self._tick, data, size=len(data))
+            self._put("close")
+        start = np.maximum(self._start_tick[index], 0)
+        self._put("metrics", index, start, metrics, size=200 * index.size)
 
     def window(self, index: I64, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(log_start, log_end) ns of runs ``index`` with ``steps`` posture updates: from their
         start tick (0 for a run whose rows were never seen, e.g. logged without rows)."""
-        start = np.maximum(self._start_tick[index], 0)
+        return self._window(np.maximum(self._start_tick[index], 0), steps)
+
+    def _window(self, start: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t0 = self._origin + np.round(start * self._dt * 1e9).astype(np.int64)
         t1 = self._origin + np.round((start + steps) * self._dt * 1e9).astype(np.int64)
         return t0, t1
 
     def close(self) -> None:
         """Write what is still held back (the poses of the last tick)."""
-        self._log._submit(self._flush_poses)
+        self._submit(self._flush_poses)
+
+    def _end(self) -> None:
+        self._put("close")
+        self._put("end")
+
+
+#: Bytes of its script a batch may hold while an earlier batch is still being written: its
+#: thread (and so its simulation) waits beyond, so batches simulated ahead use bounded memory.
+SCRIPT_BYTES = 256 << 20
 
 
 class SweepLog:
     """One sweep's MCAP log (see the module docstring). Use as a context manager.
+
+    Batches may be simulated at once (each :class:`BatchSink` does its work on a thread of its
+    own); the log plays their scripts into the file in the order of :meth:`begin_batch`, each
+    batch once the one before it has ended, so the file is the same whichever way.
 
     Args:
         path: the final file; written as ``<path>.partial`` until complete.
@@ -481,9 +622,15 @@ class SweepLog:
         self._finished = False
         self._worker = SerialWorker("wpsim-log", 4)
         self._last = 0  # the latest log time written, ns
-        self._windows: dict[int, tuple[int, int, int]] = {}
+        # the batches begun, in order, whose scripts are not all played yet
+        self._queue: collections.deque[BatchSink] = collections.deque()
+        self._turn = threading.Condition()  # notified as scripts are played
+        self._woken = False
+        self._aborting = False
+        # each metrics hand-over's runs and windows; each batch's runs and descriptions
+        self._windows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._columns: set[str] = set()  # trace columns beyond the ideal model's
-        self._describe: dict[int, str] = {}
+        self._describe: list[tuple[np.ndarray, np.ndarray]] = []
         w = self._writer
         md = dict(metadata)
         md.update(
@@ -537,9 +684,92 @@ class SweepLog:
         self._worker.submit(fn, *args)
 
     def _drain(self) -> None:
-        """Wait until the log thread has done every job submitted."""
+        """Wait until every batch's thread has done its work and the log has played every
+        script it holds (the batches not ended wait for more)."""
+        for sink in list(self._queue):
+            if not sink._ended:
+                sink._worker.drain()
+            sink._raise()
         self._worker.drain()
         self._raise()
+
+    def _wake(self) -> None:
+        """(From a batch's thread.) Have the log thread play what the scripts hold."""
+        with self._turn:
+            if self._woken:
+                return
+            self._woken = True
+        self._worker.submit(self._play)
+
+    def _wait_turn(self, sink: BatchSink) -> None:
+        """(On a batch's thread.) Wait until ``sink`` is the batch being played (or the log
+        failed)."""
+        with self._turn:
+            while (
+                self._queue
+                and self._queue[0] is not sink
+                and self._worker.error is None
+                and not self._aborting
+            ):
+                self._turn.wait(1.0)
+
+    def _play(self) -> None:
+        """(On the log thread.) Play the scripts into the file: the first batch's as far as it
+        goes, and once it has ended, the next one's."""
+        with self._turn:
+            self._woken = False
+        while self._queue:
+            sink = self._queue[0]
+            while sink._script:
+                op = sink._script.popleft()
+                if op[0] == "end":
+                    sink._played.set()
+                    break
+                self._play_op(sink, op)
+            if not sink._played.is_set():
+                break
+            with self._turn:
+                self._queue.popleft()
+                self._turn.notify_all()
+        with self._turn:
+            self._turn.notify_all()
+
+    def _play_op(self, sink: BatchSink, op: tuple) -> None:
+        kind = op[0]
+        w = self._writer
+        if kind == "close":
+            w.close_chunk()
+        elif kind == "trace":
+            _, tick, data, columns = op
+            self._columns.update(columns)
+            self._emit(self._trace_channel, sink._time(tick), [data])
+            sink._buffered -= data.nbytes
+        elif kind == "legs":
+            _, tick, data = op
+            self._emit(self._legs_channel, sink._time(tick), [data])
+            sink._buffered -= len(data)
+        elif kind == "pose":
+            _, tick, x, y, h = op
+            t = max(sink._time(tick), self._last)
+            data = sink._poses.encode(t, x, y, h)  # type: ignore[union-attr]
+            self._emit(sink._pose_channel, t, [data])  # type: ignore[arg-type]
+            sink._buffered -= 24 * x.size
+        elif kind == "poses":
+            _, ticks, cuts, x, y, h = op
+            times = [max(sink._time(t), self._last) for t in ticks]
+            data = sink._poses.encode_many(times, cuts, x, y, h)  # type: ignore[union-attr]
+            for t, message in zip(times, data, strict=True):
+                self._emit(sink._pose_channel, t, [message])  # type: ignore[arg-type]
+            sink._buffered -= 24 * x.size
+        elif kind == "metrics":
+            _, index, start, metrics = op
+            self._write_metrics(sink, index, start, metrics)
+            sink._buffered -= 200 * index.size
+        elif kind == "begin":
+            _, encoded, controller, dt = op
+            self._begin(sink, encoded, controller, dt)
+        else:  # pragma: no cover - a bug
+            raise ValueError(f"unknown log script entry {kind!r}")
 
     def _emit(self, channel: int, t: int, parts: list[bytes | memoryview | np.ndarray]) -> None:
         """A message at log time ``t`` ns, or at the latest time written if that is later."""
@@ -547,75 +777,90 @@ class SweepLog:
         self._last = t
         self._writer.add_message(channel, t, parts)  # type: ignore[arg-type]
 
+    def _emit_many(self, channel: int, times: np.ndarray, messages: pb.Ragged) -> None:
+        """Messages at log times ``times`` ns (each at the latest time written, if that is
+        later), as many :meth:`_emit` calls would write them."""
+        t = np.maximum.accumulate(np.maximum(np.asarray(times, dtype=np.int64), self._last))
+        if t.shape[0]:
+            self._last = int(t[-1])
+        self._writer.add_messages(channel, t, messages.data, messages.offsets)
+
     def begin_batch(
         self,
         batch: int,
-        runs: Sequence[dict[str, object]],
+        runs: Sequence[dict[str, object]] | RunTable,
         *,
         controller: str,
         dt: float,
         kernel_legs: bool = False,
     ) -> BatchSink:
-        """Log a batch's runs and return the trace sink for its simulation.
+        """Log a batch's runs and return the trace sink for its simulation. The batch is
+        written after every batch begun before it.
 
         Args:
             batch: batch number, unique in the file.
-            runs: one dict per lane, in lane order, with every field of ``wpsim.RunInfo``
-                (see ``wpsim/logs/wpsim.proto``); the robot fields (:func:`robot_fields`) must
-                be the same for every run of the batch.
+            runs: the batch's RunInfo messages: a :class:`RunTable`, or one dict per lane, in
+                lane order, with every field of ``wpsim.RunInfo`` (see
+                ``wpsim/logs/wpsim.proto``); the robot fields (:func:`robot_fields`) must be
+                the same for every run of the batch.
             controller: the batch's controller name (colors the Foxglove lines).
             dt: time step, s.
             kernel_legs: the simulator hands over each run's per-leg sums with its completion
                 (:meth:`BatchSink.complete`); else they are measured on the rows.
         """
+        self._raise()
         if batch in self._batches:
             raise ValueError(f"batch {batch} was already logged")
-        if not runs:
+        if not isinstance(runs, RunTable):
+            if not runs:
+                raise ValueError(f"batch {batch} has no runs")
+            runs = RunTable.from_dicts(runs)
+        if runs.n == 0:
             raise ValueError(f"batch {batch} has no runs")
         self._batches.add(batch)
         for name in (*ROBOT_FIELDS, "dt", "tolerance", "integrator"):
-            values = {str(info.get(name)) for info in runs}
-            if len(values) > 1:
-                raise ValueError(f"batch {batch}: its runs differ in {name} ({sorted(values)})")
-        for lane, info in enumerate(runs):
-            if info["lane"] != lane or info["batch"] != batch:
-                raise ValueError(f"run {info['run']}: lane/batch do not match its position")
+            try:
+                runs.shared(name)
+            except ValueError as exc:
+                raise ValueError(f"batch {batch}: {exc}") from None
+        lanes = runs.value("lane")
+        bad = np.flatnonzero((lanes != np.arange(runs.n)) | (runs.value("batch") != batch))
+        if bad.size:
+            raise ValueError(
+                f"run {runs.value('run')[bad[0]]}: lane/batch do not match its position"
+            )
         pose_every = max(1, round(1.0 / (self._pose_rate * dt))) if self._pose_rate > 0 else 0
         sink = BatchSink(self, batch, runs, dt, pose_every, None, kernel_legs)
-        self._runs_logged += len(runs)
-        self._submit(self._begin, sink, list(runs), controller, dt)
+        self._runs_logged += runs.n
+        with self._turn:
+            self._queue.append(sink)
+        sink._submit(lambda: sink._put("begin", runs.encoded(), controller, dt))
         return sink
 
-    def _begin(
-        self, sink: BatchSink, runs: list[dict[str, object]], controller: str, dt: float
-    ) -> None:
+    def _begin(self, sink: BatchSink, encoded: pb.Ragged, controller: str, dt: float) -> None:
         """(On the log thread.) The batch's RunInfo messages and Foxglove lines, at the start
         of its stretch of the time line: the next whole second after everything so far."""
         batch = sink.batch
+        runs = sink.table
         origin = (self._last // NS + 1) * NS if self._started else 0
         self._started = True
         sink._origin = origin
         w = self._writer
-        for info in runs:
-            # a RunInfo from before the safety metrics: their default corridor (as its legs use)
-            info = {"corridor": DEFAULT_CORRIDOR, **info}
-            self._emit(self._run_channel, origin, [pb.encode(schemas.RUN_INFO, info)])
-            self._describe[int(info["run"])] = (  # type: ignore[call-overload]
-                f"{info['scenario']} {info['path']}, {info['controller']} "
-                f"({info['gain_set']} gains), batch {batch}"
-            )
+        self._emit_many(self._run_channel, np.full(runs.n, origin), encoded)
+        text = np.strings.add
+        describe = text(text(runs.value("scenario").astype(np.str_), " "), runs.value("path"))
+        describe = text(text(describe, ", "), runs.value("controller").astype(np.str_))
+        describe = text(text(describe, " ("), runs.value("gain_set").astype(np.str_))
+        self._describe.append((sink._run_ids, text(describe, f" gains), batch {batch}")))
         if sink._pose_every:
-            scene = foxglove.scene_update(
-                [int(r["run"]) for r in runs],  # type: ignore[call-overload]
-                [np.column_stack([r["waypoints_x"], r["waypoints_y"]]) for r in runs],
-                [
-                    {
-                        "scenario": str(r["scenario"]),
-                        "controller": controller,
-                        "path": str(r["path"]),
-                    }
-                    for r in runs
-                ],
+            scene = foxglove.scene_update_many(
+                sink._run_ids,
+                (runs.xy, runs.count, runs.row),
+                {
+                    "scenario": runs.columns["scenario"],
+                    "controller": controller,
+                    "path": runs.columns["path"],
+                },
                 controller,
                 t_ns=origin,
             )
@@ -634,10 +879,13 @@ class SweepLog:
             )
         w.close_chunk()  # the runs sit in a small chunk of their own: fast to list
 
-    def end_batch(self, sink: BatchSink, metrics: RunMetrics, *, dt: float) -> None:
+    def end_batch(
+        self, sink: BatchSink, metrics: RunMetrics, *, dt: float, wait: bool = True
+    ) -> None:
         """Write the batch's held-back poses, then the legs and metrics of the runs not already
-        logged by :meth:`BatchSink.complete`; returns once everything of the batch is handed
-        to the file writer."""
+        logged by :meth:`BatchSink.complete`, and end the batch; returns once the batch's
+        thread has done its work and (``wait``) the log has written everything of the batch
+        (after every batch begun before it)."""
         if len(metrics) != sink.lanes:
             raise ValueError(f"batch {sink.batch}: {len(metrics)} metrics for {sink.lanes} runs")
         sink.close()
@@ -648,26 +896,46 @@ class SweepLog:
                     f"batch {sink.batch}: {rest.size} runs were not completed with their legs"
                 )
             sink.complete(rest, metrics.take(rest))
-        self._submit(self._writer.close_chunk)
-        self._drain()
+        sink._submit(sink._end)
+        sink._worker.drain()
+        sink._raise()
+        sink._worker.close()
+        sink._ended = True
+        if wait:
+            self._wait_played(sink)
 
-    def _write_metrics(self, sink: BatchSink, index: np.ndarray, metrics: RunMetrics) -> None:
-        """One ``wpsim.RunMetrics`` message per run ``index`` (lanes of the sink's batch), in a
-        chunk of their own, at the hand-over (at or after each run's end)."""
+    def _abandon(self) -> None:
+        """Stop the batches' threads from waiting for their turn (a batch before them failed
+        and will never end); what they hold is not written."""
+        with self._turn:
+            self._aborting = True
+            self._turn.notify_all()
+
+    def _wait_played(self, sink: BatchSink) -> None:
+        """Wait until the log has played ``sink``'s script to its end (or failed)."""
+        while not sink._played.wait(0.5):
+            self._raise()
+            if self._worker.error is not None:
+                break
+        self._raise()
+
+    def _write_metrics(
+        self, sink: BatchSink, index: np.ndarray, start: np.ndarray, metrics: RunMetrics
+    ) -> None:
+        """One ``wpsim.RunMetrics`` message per run ``index`` (lanes of the sink's batch,
+        starting at ticks ``start``), in a chunk of their own, at the hand-over (at or after
+        each run's end)."""
         w = self._writer
         cols = {name: getattr(metrics, name) for name in METRIC_COLUMNS}
         cols["run"] = sink._run_ids[index]
-        start, end = sink.window(index, np.asarray(metrics.steps, dtype=np.int64))
-        cols["log_start"], cols["log_end"] = start, end
+        t0, t1 = sink._window(start, np.asarray(metrics.steps, dtype=np.int64))
+        cols["log_start"], cols["log_end"] = t0, t1
         records = pb.encode_fixed(schemas.RUN_METRICS, cols)
-        data = memoryview(records.tobytes())
         size = records.dtype.itemsize
-        for lane in range(len(index)):
-            run = int(cols["run"][lane])
-            self._windows[run] = (int(start[lane]), int(end[lane]), sink.batch)
-            self._emit(
-                self._metrics_channel, int(end[lane]), [data[lane * size : (lane + 1) * size]]
-            )
+        n = records.shape[0]
+        self._windows.append((cols["run"], t0, t1))
+        messages = pb.Ragged(records.view(np.uint8), np.arange(n + 1, dtype=np.int64) * size)
+        self._emit_many(self._metrics_channel, t1, messages)
         w.close_chunk()
 
     def finish(self) -> str:
@@ -679,23 +947,62 @@ class SweepLog:
             self._writer.add_metadata(
                 COLUMNS_NAME, {"trace_columns": ",".join(sorted(self._columns))}
             )
-        self._writer.add_metadata(
-            WINDOWS_NAME,
-            {
-                str(run): f"{t0 / NS:.6f} s to {t1 / NS:.6f} s: {self._describe.get(run, '')}"
-                for run, (t0, t1, _b) in sorted(self._windows.items())
-            },
-        )
+        self._writer.add_metadata_record(WINDOWS_NAME, self._windows_record())
         self._writer.finish()
         self._writer.close()
         os.replace(self.partial, self.path)
         self._finished = True
         return self.path
 
+    def _windows_record(self) -> bytes:
+        """The ``wpsim.runs`` Metadata record: each run's window and description, by run id
+        (as ``{str(run): f"{t0 / NS:.6f} s to {t1 / NS:.6f} s: {description}"}``), built with
+        numpy."""
+        if self._windows:
+            runs = np.concatenate([w[0] for w in self._windows])
+            t0 = np.concatenate([w[1] for w in self._windows])
+            t1 = np.concatenate([w[2] for w in self._windows])
+        else:
+            runs = t0 = t1 = np.zeros(0, np.int64)
+        order = np.argsort(runs, kind="stable")
+        runs, t0, t1 = runs[order], t0[order], t1[order]
+        what = np.full(runs.shape[0], "")
+        if self._describe and runs.size:
+            known = np.concatenate([d[0] for d in self._describe])
+            texts = np.concatenate([d[1] for d in self._describe]).astype(np.str_)
+            by_run = np.argsort(known, kind="stable")
+            known, texts = known[by_run], texts[by_run]
+            at = np.searchsorted(known, runs).clip(0, known.size - 1)
+            what = np.where(known[at] == runs, texts[at], what)
+        text = np.strings.add
+        f6 = np.char.mod("%.6f", t0 / NS)
+        value = text(text(text(text(f6, " s to "), np.char.mod("%.6f", t1 / NS)), " s: "), what)
+        keys = pb.Ragged.strings(runs.astype(np.str_))
+        values = pb.Ragged.strings(value)
+
+        def prefixed(r: pb.Ragged) -> list[pb.Ragged]:
+            sizes = r.lengths.astype("<u4").reshape(-1, 1).view(np.uint8)
+            return [pb.Ragged.of(sizes.reshape(-1), np.full(r.n, 4)), r]
+
+        entries = pb.concat([*prefixed(keys), *prefixed(values)]) if runs.size else None
+        body = len(WINDOWS_NAME).to_bytes(4, "little") + WINDOWS_NAME.encode()
+        payload = b"" if entries is None else entries.data.tobytes()
+        body += len(payload).to_bytes(4, "little") + payload
+        return bytes([0x0C]) + len(body).to_bytes(8, "little") + body
+
     def abort(self) -> None:
-        """Stop writing, leaving ``<path>.partial`` with everything written so far."""
+        """Stop writing, leaving ``<path>.partial`` with everything written so far (and what
+        the batches' threads hold, as far as it can be written in order)."""
         try:
-            self._worker.close()  # what is queued is written (a few hand-overs at most)
+            with self._turn:
+                self._aborting = True
+                self._turn.notify_all()
+            for sink in list(self._queue):
+                if not sink._ended:
+                    sink._worker.close()  # what is queued is done (a few hand-overs at most)
+            with contextlib.suppress(RuntimeError):
+                self._worker.submit(self._play)
+            self._worker.close()
             self._writer.close_chunk()
         finally:
             self._writer.close()

@@ -1,8 +1,19 @@
-"""A sweep's batches, cut from the sweep file alone: :func:`plan` groups the runs of
-:meth:`~wpsim.sweep.SweepConfig.runs` by what one :func:`wpsim.sim.simulate` call shares
-(controller, time step, tolerance, robot model) and cuts each group into batches of about
-:data:`TASK_SECONDS` of work by the cost model below, so that batch ``b`` (its runs, and the
-``batch`` and ``lane`` of each in the log) is the same in-process and on any cluster."""
+"""A sweep's runs and batches, cut from the sweep file alone.
+
+A sweep is a product of axes: robot models × paths (scenarios, seeds of random polylines, leg
+lengths, CSV files) × controllers × (the controller's gain sets × time steps × tolerances ×
+start-heading offsets). Run ids number that product in this order (:meth:`SweepPlan.runs`
+lists it). The runs that one :func:`wpsim.sim.simulate` call shares (a robot model, a
+controller, a time step and a tolerance) form a :class:`Group`, and each group is cut into
+batches of about :data:`TASK_SECONDS` of work by the cost model below (:func:`task_size`), so
+that batch ``b`` (its runs, and the ``batch`` and ``lane`` of each in the log) is the same
+in-process and on any cluster.
+
+:class:`Plan` is that cut, lazily: a batch is a :class:`Shard`, a range of indices into its
+group's runs, found by arithmetic on the axes' sizes; nothing is listed or drawn until a shard
+is expanded (:mod:`wpsim.sweep.batch`), so planning 10^8 runs takes microseconds and memory
+that grows with the groups, and a cluster's client sends ranges, each worker expanding its own.
+:func:`plan` lists the same batches run by run (for tests and small sweeps)."""
 
 from __future__ import annotations
 
@@ -10,7 +21,7 @@ import itertools
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +41,11 @@ __all__ = [
     "TASK_SECONDS",
     "TRACE_S_PER_STEP",
     "TURN",
+    "Group",
+    "PathSegment",
+    "Plan",
     "RunSpec",
+    "Shard",
     "SweepPlan",
     "batches",
     "in_process_seconds",
@@ -42,6 +57,131 @@ __all__ = [
 
 #: A scenario of one turn: ``turn-<deg>``.
 TURN = re.compile(r"^turn-(\d+(?:\.\d+)?)$")
+
+
+@dataclass(frozen=True, slots=True)
+class PathSegment:
+    """A stretch of a sweep's path axis (:meth:`SweepPlan.path_segments`): paths ``start`` …
+    ``start + count − 1``, either polylines given in full (``fixed``: (scenario, polyline)
+    each) or random polylines (scenario ``random``), one per seed of ``seeds``."""
+
+    start: int
+    count: int
+    fixed: tuple[tuple[str, Polyline], ...] = ()
+    seeds: range | tuple[int, ...] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Group:
+    """The runs of one kind of :func:`wpsim.sim.simulate` call: robot model ``model``,
+    controller ``controller``, time step ``dt`` and tolerance ``tolerance`` (indices into the
+    sweep's axes), over every path × the controller's gain sets × start-heading offsets
+    (``size`` runs, in run-id order); cut into ``batches`` shards, the first of which is shard
+    ``first``."""
+
+    model: int
+    controller: int
+    dt: int
+    tolerance: int
+    size: int
+    batches: int
+    first: int
+
+
+@dataclass(frozen=True, slots=True)
+class Shard:
+    """Batch ``index`` of a sweep: the runs ``lo`` … ``hi − 1`` of group ``group`` (one
+    simulate call; on a cluster one task and one shard file)."""
+
+    index: int
+    group: int
+    lo: int
+    hi: int
+
+    @property
+    def runs(self) -> int:
+        return self.hi - self.lo
+
+
+class Plan:
+    """A sweep's batches, lazily (module docstring): the axes' sizes, its groups
+    (:class:`Group`) and arithmetic to find any :class:`Shard` and its run ids. Memory grows
+    with the groups (robot models × controllers × time steps × tolerances), never with the
+    runs.
+
+    Attributes:
+        task_size: runs per batch at most (:func:`task_size`).
+        groups: every group, in batch order.
+        n_runs, n_shards: the sweep's runs and batches.
+    """
+
+    def __init__(self, config: SweepPlan) -> None:
+        self.config = config
+        self.n_paths = config.n_paths
+        self.sets = tuple(len(config.gain_sets(c)) for c in config.controllers)
+        self.n_dts = len(config.dts)
+        self.n_tolerances = len(config.tolerances)
+        self.n_offsets = len(config.heading_offsets)
+        repeats = self.n_dts * self.n_tolerances * self.n_offsets
+        #: runs of each controller per (robot model, path), and where they start among them
+        self.per_controller = tuple(g * repeats for g in self.sets)
+        self.per_path = sum(self.per_controller)
+        self.controller_offset = tuple(
+            int(v) for v in np.concatenate([[0], np.cumsum(self.per_controller)[:-1]])
+        )
+        self.task_size = task_size(config)
+        #: the path axis (random polylines are drawn only when a shard is expanded)
+        self.segments = config.path_segments()
+        groups = []
+        first = 0
+        for m in range(len(config.robot_models)):
+            for c in range(len(config.controllers)):
+                size = self.n_paths * self.sets[c] * self.n_offsets
+                for d in range(self.n_dts):
+                    for t in range(self.n_tolerances):
+                        k = batches_of(size, self.task_size)
+                        groups.append(Group(m, c, d, t, size, k, first))
+                        first += k
+        self.groups = tuple(groups)
+        self.n_shards = first
+        self.n_runs = self.n_paths * self.per_path * len(config.robot_models)
+        self._firsts = np.array([g.first for g in self.groups], np.int64)
+
+    def shard(self, index: int) -> Shard:
+        """Batch ``index`` (0 … n_shards − 1): its group and range, cut as
+        :func:`wpsim.distributed.split` cuts a group (sizes differing by at most one)."""
+        if not 0 <= index < self.n_shards:
+            raise IndexError(f"shard {index} of a sweep of {self.n_shards}")
+        g = int(np.searchsorted(self._firsts, index, side="right")) - 1
+        group = self.groups[g]
+        i, k, n = index - group.first, group.batches, group.size
+        return Shard(index, g, round(i * n / k), round((i + 1) * n / k))
+
+    def shards(self, start: int = 0, stop: int | None = None) -> Iterator[Shard]:
+        """Batches ``start`` … ``stop − 1`` (default all), in order."""
+        stop = self.n_shards if stop is None else stop
+        for b in range(start, stop):
+            yield self.shard(b)
+
+    def run_ids(self, shard: Shard) -> np.ndarray:
+        """(R,) int64 the run ids of a shard's runs (:meth:`SweepPlan.runs`' numbering), in
+        order; :meth:`indices` gives each one's path, gain set and start-heading offset."""
+        path, gain_set, offset = self.indices(shard)
+        group = self.groups[shard.group]
+        inner = (
+            (gain_set * self.n_dts + group.dt) * self.n_tolerances + group.tolerance
+        ) * self.n_offsets + offset
+        return (group.model * self.n_paths + path) * self.per_path + (
+            self.controller_offset[group.controller] + inner
+        )
+
+    def indices(self, shard: Shard) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(path, gain set, start-heading offset) of each of a shard's runs, (R,) int64 each:
+        indices into the path axis, the controller's gain sets and the offsets."""
+        group = self.groups[shard.group]
+        j = np.arange(shard.lo, shard.hi, dtype=np.int64)
+        per_path = self.sets[group.controller] * self.n_offsets
+        return j // per_path, (j % per_path) // self.n_offsets, j % self.n_offsets
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,6 +261,43 @@ class SweepPlan:
                     p = Polyline(p.waypoints, name=f"{p.name}-leg{leg:g}")
                 out.append((f"turn-{deg:g}", p, None))
         return out
+
+    def path_segments(self) -> tuple[PathSegment, ...]:
+        """The path axis in stretches (:class:`PathSegment`): the paths of
+        :meth:`polylines`, in order, without drawing any random polyline or listing a seed."""
+        out: list[PathSegment] = []
+        fixed: list[tuple[str, Polyline]] = []
+        start = 0
+
+        def flush() -> None:
+            nonlocal start, fixed
+            if fixed:
+                out.append(PathSegment(start, len(fixed), fixed=tuple(fixed)))
+                start += len(fixed)
+                fixed = []
+
+        for s in self.scenarios:
+            if s == "paper":
+                fixed += [(sc, p) for sc, p, _ in self._turns(defaults.PAPER_TURNS_DEG)]
+                fixed.append(("complex", paths.complex_trajectory()))
+            elif s == "complex":
+                fixed.append(("complex", paths.complex_trajectory()))
+            elif s == "random":
+                flush()
+                out.append(PathSegment(start, len(self.seeds), seeds=self.seeds))
+                start += len(self.seeds)
+            else:
+                fixed += [(sc, p) for sc, p, _ in self._turns([turn_deg(s, math.nan)])]
+        for file in self.waypoints:
+            stem = os.path.splitext(os.path.basename(file))[0]
+            p = paths.read_waypoints_csv(file)
+            fixed.append((stem, Polyline(p.waypoints, name=stem)))
+        flush()
+        return tuple(out)
+
+    def plan_lazily(self) -> Plan:
+        """The sweep's batches as a lazy :class:`Plan`."""
+        return Plan(self)
 
     def polylines(self) -> list[tuple[str, Polyline, int | None]]:
         """(scenario, polyline, seed) of every path of the sweep, in order."""
@@ -320,6 +497,24 @@ def task_size(config: SweepPlan) -> int:
     return max(1, min(config.batch_size, int(TASK_SECONDS / per_run)))
 
 
+#: A group of at least 2 × MIN_BATCH_RUNS runs is cut into at least MIN_BATCHES batches, so
+#: that a sweep of one group (one controller, time step and tolerance) still simulates on two
+#: cores at once in this process (one batch per core, :func:`wpsim.sweep.run.batches_at_once`);
+#: 1 024 runs fill 256 lanes four times over, so a batch's tail, when its lanes empty, stays
+#: short.
+MIN_BATCHES = 2
+MIN_BATCH_RUNS = 1024
+
+
+def batches_of(size: int, per_batch: int) -> int:
+    """The batches a group of ``size`` runs is cut into: the fewest of at most ``per_batch``
+    runs (:func:`task_size`), and at least :data:`MIN_BATCHES` for a large enough group."""
+    k = -(-size // per_batch)
+    if size >= MIN_BATCHES * MIN_BATCH_RUNS:
+        k = max(k, MIN_BATCHES)
+    return k
+
+
 def plan(config: SweepPlan, runs: Sequence[RunSpec] | None = None) -> list[list[RunSpec]]:
     """The batches of the sweep, in order: the runs grouped as :func:`batches` groups them, each
     group cut into the fewest batches of at most :func:`task_size` runs, of sizes differing by
@@ -328,7 +523,7 @@ def plan(config: SweepPlan, runs: Sequence[RunSpec] | None = None) -> list[list[
     size = task_size(config)
     out = []
     for group in batches(config.runs() if runs is None else runs, 2**62):
-        k = -(-len(group) // size)
+        k = batches_of(len(group), size)
         out += [group[s] for s in distributed.split(len(group), k)]
     return out
 

@@ -1,33 +1,35 @@
-"""Running a sweep: :func:`run_sweep` simulates the batches of :func:`wpsim.sweep.plan.plan`,
-one :func:`wpsim.sim.simulate` call each (:func:`simulate_batch`), and logs them with
+"""Running a sweep: :func:`run_sweep` simulates the batches of its lazy plan
+(:class:`wpsim.sweep.plan.Plan`), one :func:`wpsim.sim.simulate` call each
+(:func:`simulate_batch`, on the batch's arrays: :mod:`wpsim.sweep.batch`), and logs them with
 :class:`wpsim.logs.SweepLog`: into one ``.mcap`` file in this process
 (:func:`_run_one_file`), or as one shard per batch into a directory (:func:`run_shard`, the
-task of a batch), in this process or on a Dask cluster (:func:`_run_sharded`,
-:mod:`wpsim.distributed`). Runs, numbers and tables are the same bit for bit whichever way."""
+task of a batch, which expands its own runs from the sweep file and its index), in this process
+or on a Dask cluster (:func:`_run_sharded`, :mod:`wpsim.distributed`). Runs, numbers and tables
+are the same bit for bit whichever way."""
 
 from __future__ import annotations
 
 import os
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wpsim import controllers, defaults, distributed
+from wpsim import controllers, distributed
 from wpsim.controllers import compiled_law
 from wpsim.errors import Pose
 from wpsim.kernel import engine as kernel
-from wpsim.kernel import fmath
-from wpsim.logs import robot_fields
 from wpsim.metrics import RunMetrics
 from wpsim.paths import PathBatch
 from wpsim.progress import Progress
-from wpsim.robot import PRESETS, Robot
-from wpsim.sim import SimSettings, simulate
+from wpsim.robot import PRESETS
+from wpsim.sim import LegHandover, simulate
+from wpsim.sweep.batch import Batch, expand
 from wpsim.sweep.config import SweepConfig
-from wpsim.sweep.plan import SIM_THREADS, RunSpec, in_process_seconds, plan
+from wpsim.sweep.plan import SIM_THREADS, Plan, in_process_seconds
 from wpsim.sweep.provenance import provenance
 
 if TYPE_CHECKING:
@@ -59,6 +61,22 @@ class SweepResult:
     cpu_seconds: float = 0.0
 
 
+class _Counts:
+    """Runs and robot-steps done so far, from any thread, for the progress display."""
+
+    def __init__(self, progress: Progress, runs: int = 0, steps: int = 0) -> None:
+        self._p = progress
+        self._lock = threading.Lock()
+        self.runs = runs
+        self.steps = steps
+
+    def add(self, runs: int, steps: int) -> None:
+        with self._lock:
+            self.runs += runs
+            self.steps += steps
+            self._p.update(self.runs, self.steps)
+
+
 class _Feed:
     """Streams one batch to its log and to the progress display: the trace rows to the log's
     sink and every run that completes, with its per-leg sums, to the log at once (its metrics
@@ -66,89 +84,94 @@ class _Feed:
     ``trace=`` block-sink protocol (``record_rows``, ``trace_fields``), its ``legs`` and its
     ``on_complete``."""
 
-    def __init__(
-        self,
-        sink: BatchSink,
-        progress: Progress,
-        runs_before: int,
-        steps_before: int,
-    ) -> None:
+    def __init__(self, sink: BatchSink, counts: _Counts) -> None:
         self._sink = sink
-        self._p = progress
-        self._runs_before = runs_before
-        self._steps_before = steps_before
+        self._counts = counts
         self.trace_fields = sink.trace_fields
-        self._legs: np.ndarray | None = None
-        self.done = 0
-        self.steps = 0
+        self.trace_rows = sink.trace_rows
+        self._legs: LegHandover | None = None
 
     def record_rows(self, run: np.ndarray, step: np.ndarray, fields: dict[str, np.ndarray]) -> None:
         self._sink.record_rows(run, step, fields)
 
-    def legs(self, index: np.ndarray, legs: np.ndarray) -> None:
-        self._legs = legs
+    def legs(self, handover: LegHandover) -> None:
+        self._legs = handover
 
     def complete(self, index: np.ndarray, metrics: RunMetrics) -> None:
         legs, self._legs = self._legs, None
         self._sink.complete(index, metrics, legs)
-        self.done += len(index)
-        self.steps += int((metrics.steps + 1).sum())
-        self._p.update(self._runs_before + self.done, self._steps_before + self.steps)
+        self._counts.add(len(index), int((metrics.steps + 1).sum()))
 
 
-def simulate_batch(
-    config: SweepConfig,
-    log: SweepLog,
-    b: int,
-    group: Sequence[RunSpec],
-    progress: Progress,
-    runs_before: int,
-    steps_before: int,
-) -> RunMetrics:
-    """Simulate batch ``b`` (runs of one controller, time step and tolerance) into ``log``; its
-    metrics. Continuous batching: the kernel keeps its lanes full from the batch's queue and
-    hands over each run as it completes (logged at once; see BatchSink.complete). One kernel
-    thread (:data:`SIM_THREADS`), whoever runs the batch."""
+@dataclass(frozen=True, slots=True, eq=False)
+class _Prepared:
+    """A batch ready to simulate: its arrays, the simulator's input and its log sink."""
+
+    batch: Batch
+    paths: PathBatch
+    start: Pose
+    sink: BatchSink
+
+
+def _prepare(config: SweepConfig, log: SweepLog, plan: Plan, b: int) -> _Prepared:
+    """Expand batch ``b`` of ``plan`` (:func:`wpsim.sweep.batch.expand`) and begin it in
+    ``log`` (its runs' RunInfo messages, written after every batch begun before)."""
     robot = PRESETS[config.robot]
-    ctrl = controllers.get(group[0].controller)
-    dt = group[0].dt
-    settings = config.settings(dt, group[0].tolerance)
-    polys = [r.polyline for r in group]
-    pb = PathBatch.from_polylines(polys)
-    heading = fmath.arctan2(pb.seg_sin[:, 1], pb.seg_cos[:, 1])
-    offsets = np.array([r.heading_offset for r in group])
-    heading = heading + offsets  # exact for an offset of 0
-    start = Pose(pb.xy[:, 0, 0].copy(), pb.xy[:, 0, 1].copy(), heading)
-    gains = np.array([r.gains for r in group], dtype=np.float64)
-    if settings.t_max is not None:
-        t_max = np.full(len(group), float(settings.t_max))
-    else:
-        t_max = defaults.TIME_FACTOR * pb.length / robot.v_ref + defaults.TIME_SLACK
-    infos = [
-        _run_info(r, b, lane, ctrl, settings, robot, heading[lane], t_max[lane])
-        for lane, r in enumerate(group)
-    ]
-    sink = log.begin_batch(b, infos, controller=ctrl.name, dt=dt, kernel_legs=KERNEL_LEGS)
+    batch = expand(config, plan, plan.shard(b))
+    ctrl = controllers.get(batch.controller)
+    paths = batch.paths.path_batch()
+    start = batch.start(paths)
+    table = batch.run_table(paths, start, robot, batch.t_max(paths, robot))
+    sink = log.begin_batch(b, table, controller=ctrl.name, dt=batch.dt, kernel_legs=KERNEL_LEGS)
+    return _Prepared(batch, paths, start, sink)
+
+
+def _simulate(
+    config: SweepConfig, log: SweepLog, ready: _Prepared, counts: _Counts, *, wait: bool = True
+) -> RunMetrics:
+    """Simulate a prepared batch into its sink and end it in ``log``; its metrics. Continuous
+    batching: the kernel keeps its lanes full from the batch's queue and hands over each run
+    as it completes, with its per-leg sums (logged at once; see BatchSink.complete). One
+    kernel thread (:data:`SIM_THREADS`), whoever runs the batch."""
+    batch, sink = ready.batch, ready.sink
+    ctrl = controllers.get(batch.controller)
     # the rows feed the trace, the poses and the legs' |T| histograms (always logged)
-    feed = _Feed(sink, progress, runs_before, steps_before)
+    feed = _Feed(sink, counts)
     lanes = kernel.FUSED_LANES if compiled_law(ctrl) is not None else kernel.BATCHED_LANES
     result = simulate(
-        polys,
+        ready.paths,
         ctrl,
-        gains,
-        robot=robot,
-        settings=settings,
-        start=start,
+        batch.gains,
+        robot=PRESETS[config.robot],
+        settings=batch.settings,
+        start=ready.start,
+        path_index=batch.path,
         trace=feed,
         lanes=lanes,
         threads=SIM_THREADS,
         on_complete=feed.complete,
         legs=feed.legs if KERNEL_LEGS else False,
-        robot_model=group[0].robot_model,
-        noise_ids=[r.run for r in group],  # a run's noise is its own, whatever its batch
+        robot_model=batch.model,
+        noise_ids=batch.run,  # a run's noise is its own, whatever its batch
     )
-    log.end_batch(sink, result.run, dt=dt)
+    log.end_batch(sink, result.run, dt=batch.dt, wait=wait)
     return result.run
+
+
+def simulate_batch(
+    config: SweepConfig,
+    log: SweepLog,
+    plan: Plan,
+    b: int,
+    progress: Progress,
+    runs_before: int,
+    steps_before: int,
+) -> RunMetrics:
+    """Simulate batch ``b`` of ``plan`` (runs of one controller, time step and tolerance) into
+    ``log``; its metrics. The batch's runs are expanded from its shard as arrays
+    (:func:`wpsim.sweep.batch.expand`)."""
+    ready = _prepare(config, log, plan, b)
+    return _simulate(config, log, ready, _Counts(progress, runs_before, steps_before))
 
 
 def _open_log(
@@ -168,12 +191,12 @@ def _open_log(
 
 @dataclass(frozen=True, slots=True)
 class ShardTask:
-    """One task of a sharded sweep: batch ``index`` (its runs) into shard ``index`` of the
-    shard directory ``directory`` (absolute; every worker must see it at this path), whose
-    manifest carries ``token``."""
+    """One task of a sharded sweep: batch ``index`` of the sweep ``config`` into shard
+    ``index`` of the shard directory ``directory`` (absolute; every worker must see it at this
+    path), whose manifest carries ``token``. The task carries no runs: the worker expands
+    them from the sweep and the index (:class:`wpsim.sweep.plan.Plan`)."""
 
     index: int
-    runs: tuple[RunSpec, ...]
     config: SweepConfig
     metadata: dict[str, str]
     directory: str
@@ -223,21 +246,14 @@ def run_shard(
     md["shard"] = str(task.index)
     progress = Progress(0, enabled=False) if progress is None else progress
     with _open_log(task.config, attempt, md, overwrite=False) as log:
-        metrics = simulate_batch(
-            task.config,
-            log,
-            task.index,
-            task.runs,
-            progress,
-            done_before,
-            steps_before,
-        )
+        ready = _prepare(task.config, log, _plan_of(task.config), task.index)
+        metrics = _simulate(task.config, log, ready, _Counts(progress, done_before, steps_before))
         written = log.finish()
     final = shards.promote(written, task.directory, task.index)
     return ShardDone(
         index=task.index,
         file=os.path.basename(final),
-        runs=len(task.runs),
+        runs=len(metrics),
         robot_steps=int((metrics.steps + 1).sum()),
         arrived=int(metrics.arrived.sum()),
         bytes=os.path.getsize(final),
@@ -295,59 +311,120 @@ def run_sweep(
             f"{engine.describe()} writes one shard per task into a directory: give --out DIR "
             f"(e.g. {os.path.splitext(out)[0]})"
         )
-    runs = config.runs()
-    groups = plan(config, runs)
+    plan = _plan_of(config)
     md = provenance(config)
     md.update(metadata or {})
     if progress is None:
-        progress = Progress(len(runs), enabled=False)
-    progress.total = len(runs)
+        progress = Progress(plan.n_runs, enabled=False)
+    progress.total = plan.n_runs
     if not sharded:
-        return _run_one_file(config, out, groups, md, progress, overwrite_partial)
+        return _run_one_file(config, out, plan, md, progress, overwrite_partial)
     choice = distributed.sweep_choice(
         engine,
         sharded=True,
         logged=True,  # log format 2: every sweep logs its legs from the rows, on one thread
         in_process_seconds=in_process_seconds(config),
     )
-    return _run_sharded(config, out, groups, md, progress, overwrite_partial, choice)
+    return _run_sharded(config, out, plan, md, progress, overwrite_partial, choice)
+
+
+#: The lazy plan of the last sweep configuration seen by this process (a worker runs many
+#: tasks of one sweep: the plan's groups and fixed polylines are made once).
+_PLANS: dict[int, tuple[SweepConfig, Plan]] = {}
+
+
+def _plan_of(config: SweepConfig) -> Plan:
+    """``Plan(config)``, kept for the next task of the same sweep."""
+    held = _PLANS.get(0)
+    if held is not None and held[0] == config:
+        return held[1]
+    plan = Plan(config)
+    _PLANS[0] = (config, plan)
+    return plan
 
 
 def _run_one_file(
     config: SweepConfig,
     out: str,
-    groups: list[list[RunSpec]],
+    plan: Plan,
     md: dict[str, str],
     progress: Progress,
     overwrite: bool,
 ) -> SweepResult:
     t0, cpu0 = time.perf_counter(), time.process_time()
-    done = steps_total = arrived = 0
+    counts = _Counts(progress)
+    results: list[RunMetrics] = []
     with _open_log(config, out, md, overwrite) as log:
         progress.update(0, 0, force=True)
-        for b, group in enumerate(groups):
-            metrics = simulate_batch(config, log, b, group, progress, done, steps_total)
-            done += len(group)
-            steps_total += int((metrics.steps + 1).sum())
-            arrived += int(metrics.arrived.sum())
-            progress.update(done, steps_total, force=True)
+        parallel = min(batches_at_once(config), plan.n_shards)
+        if parallel <= 1:
+            for b in range(plan.n_shards):
+                results.append(_simulate(config, log, _prepare(config, log, plan, b), counts))
+        else:
+            results = _in_parallel(config, log, plan, counts, parallel)
         path = log.finish()
+    progress.update(counts.runs, counts.steps, force=True)
     progress.close()
     return SweepResult(
         path=path,
-        runs=done,
-        robot_steps=steps_total,
+        runs=sum(len(m) for m in results),
+        robot_steps=sum(int((m.steps + 1).sum()) for m in results),
         seconds=time.perf_counter() - t0,
         bytes=os.path.getsize(path),
-        arrived=arrived,
+        arrived=sum(int(m.arrived.sum()) for m in results),
         cpu_seconds=time.process_time() - cpu0,
     )
+
+
+def batches_at_once(config: SweepConfig) -> int:
+    """Batches a sweep to one file simulates at once in this process: one per core (each on one
+    kernel thread; the log writes them in order, the same file), with :data:`PARALLEL`."""
+    return distributed.cores() if PARALLEL else 1
+
+
+#: Simulate a one-file sweep's batches on every core at once (False: one after the other).
+PARALLEL = True
+
+
+def _in_parallel(
+    config: SweepConfig, log: SweepLog, plan: Plan, counts: _Counts, threads: int
+) -> list[RunMetrics]:
+    """Every batch of ``plan``, ``threads`` at once: each thread takes the next batch (begun in
+    the log in batch order), simulates it and ends it without waiting for the file; the log
+    writes the batches in order (:class:`wpsim.logs.SweepLog`)."""
+    order = threading.Lock()
+    state = {"next": 0}
+    results: dict[int, RunMetrics] = {}
+    errors: list[BaseException] = []
+
+    def work() -> None:
+        try:
+            while not errors:
+                with order:
+                    b = state["next"]
+                    if b >= plan.n_shards:
+                        return
+                    state["next"] = b + 1
+                    ready = _prepare(config, log, plan, b)
+                results[b] = _simulate(config, log, ready, counts, wait=False)
+        except BaseException as exc:  # re-raised by the calling thread
+            errors.append(exc)
+            log._abandon()
+
+    pool = [threading.Thread(target=work, name=f"wpsim-sweep-{i}") for i in range(threads)]
+    for t in pool:
+        t.start()
+    for t in pool:
+        t.join()
+    if errors:
+        raise errors[0]
+    return [results[b] for b in range(plan.n_shards)]
 
 
 def _run_sharded(
     config: SweepConfig,
     out: str,
-    groups: list[list[RunSpec]],
+    plan: Plan,
     md: dict[str, str],
     progress: Progress,
     overwrite: bool,
@@ -357,18 +434,15 @@ def _run_sharded(
 
     t0 = time.perf_counter()
     directory = os.path.abspath(out)
-    n_runs = sum(len(g) for g in groups)
     writer = shards.ManifestWriter.start(
         directory,
         name=config.name,
-        shards=len(groups),
-        runs=n_runs,
+        shards=plan.n_shards,
+        runs=plan.n_runs,
         metadata=md,
         overwrite=overwrite,
     )
-    tasks = [
-        ShardTask(b, tuple(g), config, md, directory, writer.token) for b, g in enumerate(groups)
-    ]
+    tasks = _Tasks(plan.n_shards, config, md, directory, writer.token)
     total = {"runs": 0, "steps": 0, "arrived": 0, "bytes": 0, "cpu": 0.0}
 
     def record(_i: int, shard: ShardDone) -> None:
@@ -418,42 +492,23 @@ def _run_sharded(
     )
 
 
-def _run_info(
-    r: RunSpec,
-    batch: int,
-    lane: int,
-    ctrl: controllers.Controller,
-    settings: SimSettings,
-    robot: Robot,
-    heading: float,
-    t_max: float,
-) -> dict[str, object]:
-    v_ref = robot.v_ref
-    wp = r.polyline.waypoints
-    return {
-        "run": r.run,
-        "batch": batch,
-        "lane": lane,
-        "scenario": r.scenario,
-        "path": r.polyline.name,
-        "controller": ctrl.name,
-        "gain_names": list(ctrl.gain_names),
-        "gains": list(r.gains),
-        "gain_set": r.gain_set,
-        "has_seed": r.seed is not None,
-        "seed": 0 if r.seed is None else r.seed,
-        "waypoints_x": wp[:, 0],
-        "waypoints_y": wp[:, 1],
-        "turn_angles": r.polyline.turn_angles,
-        "path_length": r.polyline.length,
-        "start_x": float(wp[0, 0]),
-        "start_y": float(wp[0, 1]),
-        "start_heading": float(heading),
-        "dt": settings.dt,
-        "tolerance": settings.tolerance,
-        "t_max": float(t_max),
-        "integrator": settings.integrator,
-        "corridor": settings.corridor,
-        "v_ref": v_ref,
-        **robot_fields(robot, r.robot_model.label, r.robot_model),
-    }
+class _Tasks(Sequence[ShardTask]):
+    """The tasks of a sharded sweep, one per batch, made when asked for (the client holds the
+    sweep and the count, never a list of runs or of tasks)."""
+
+    def __init__(
+        self, n: int, config: SweepConfig, md: dict[str, str], directory: str, token: str
+    ) -> None:
+        self._n = n
+        self._args = (config, md, directory, token)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, i: int) -> ShardTask:  # type: ignore[override]
+        if not 0 <= i < self._n:
+            raise IndexError(i)
+        return ShardTask(i, *self._args)
+
+    def __iter__(self) -> Iterator[ShardTask]:
+        return (ShardTask(i, *self._args) for i in range(self._n))
