@@ -382,7 +382,11 @@ def test_a_worker_without_the_users_controller_is_one_line_exit_2(
     (mods / "wpsim_user_dask.py").write_text(textwrap.dedent(USER_CONTROLLER))
     monkeypatch.syspath_prepend(str(mods))
     file = tmp_path / "scheduler.json"
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    # the worker imports the wpsim under test (a PYTHONPATH such as a worktree's) but never the
+    # user's module
+    env = dict(os.environ)
+    keep = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p and p != str(mods)]
+    env["PYTHONPATH"] = os.pathsep.join(keep)
     dask = [sys.executable, "-m", "dask"]
     procs = [
         subprocess.Popen(
