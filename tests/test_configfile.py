@@ -74,7 +74,7 @@ def test_flags_over_a_file_replace_an_exclusive_set_as_a_whole() -> None:
 @pytest.mark.parametrize(
     ("command", "keys", "flags_only"),
     [
-        ("sweep", SweepKeys, {"config", "force", "progress"}),
+        ("sweep", SweepKeys, {"config", "force", "plan", "progress"}),
         (
             "tune",
             TuneKeys,
@@ -87,6 +87,6 @@ def test_every_key_is_a_flag_and_every_flag_but_the_command_s_a_key(
     command: str, keys: type[configfile.Keys], flags_only: set[str]
 ) -> None:
     args = build_parser().parse_args([command])
-    dests = set(vars(args)) - {"command", "func"}
+    dests = set(vars(args)) - {"command", "func", "subcommands", "parse_error"}  # the parser's
     assert dests - flags_only == {k.dest for k in keys.flags()}
     assert set(keys.keys()) == {k.name for k in keys.flags()}

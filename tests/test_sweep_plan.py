@@ -7,6 +7,7 @@ messages."""
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -198,3 +199,21 @@ def test_many_messages_encode_as_one_by_one() -> None:
 
     table = RunTable.from_dicts(infos).encoded()
     assert [table[i] for i in range(len(infos))] == [pb.encode(schemas.RUN_INFO, i) for i in infos]
+
+
+def test_plan_flag_prints_the_plan_without_simulating(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``wpsim sweep FILE --seeds 0:1000000 --workers 2 --plan``: shards, runs, robot-steps,
+    time and bytes, nothing written (issue 23's show)."""
+    from wpsim.cli import main
+
+    out = tmp_path / "never"
+    argv = ["sweep", "data/sweeps/random-sharp.toml", "--seeds", "0:1000000", "--workers", "2"]
+    assert main([*argv, "--out", str(out), "--plan"]) == 0
+    text = capsys.readouterr().out
+    assert "6,000,000 runs in" in text
+    for word in ("robot-steps: up to", "estimated time:", "on 2 worker(s)", "estimated log:"):
+        assert word in text
+    assert "refused without --allow-large" in text
+    assert not out.exists()

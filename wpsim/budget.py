@@ -56,6 +56,7 @@ __all__ = [
     "Cost",
     "Limits",
     "TooLarge",
+    "format_bytes",
     "machine_memory",
     "samples",
 ]
@@ -133,6 +134,10 @@ def _bytes(n: float) -> str:
         if n >= size:
             return f"{n / size:.3g} {unit}"
     return f"{n / 1e3:.3g} kB"
+
+
+#: ``n`` bytes in the largest unit (kB … EB) that keeps it at or above 1 ("2.88 TB").
+format_bytes = _bytes
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,7 +8,7 @@ Examples::
     wpsim sweep --scenarios turn-135 --controllers new --gains new=1.51,45.84 --gains new=2,40
 
 The flags are the keys of :class:`wpsim.sweep.SweepConfig` (a sweep file's keys), with
-``--force``, ``--progress`` and ``--no-trace``; a flag overrides the file's key
+``--force``, ``--plan``, ``--progress`` and ``--no-trace``; a flag overrides the file's key
 (:meth:`wpsim.sweep.SweepKeys.merged`). Sweep files, the log (written as ``<out>.partial``,
 renamed when complete) and the cost estimate (``--allow-large``): docs/logs.md; where it runs
 (``--workers``, ``--scheduler``, a shard directory): docs/cluster.md.
@@ -28,6 +28,7 @@ from wpsim.configfile import Key, positional, switch
 from wpsim.options import PROGRESS, in_group
 from wpsim.progress import Progress
 from wpsim.sweep import SweepConfig, SweepKeys, run_sweep
+from wpsim.sweep.plan import describe_plan
 
 HELP = "simulate many runs and log them all to one MCAP file"
 DESCRIPTION = (
@@ -54,6 +55,12 @@ _FLAGS_ONLY = {
     ),
     "zstd_level": (
         switch("force", "overwrite <out>.partial left by an interrupted sweep", group="output"),
+        switch(
+            "plan",
+            "print the plan (shards, runs, robot-steps, estimated time and bytes) and exit "
+            "without simulating",
+            group="output",
+        ),
         *in_group((PROGRESS,), "output"),
     ),
 }
@@ -116,6 +123,10 @@ def _command_line(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    if args.plan:
+        _, lines = describe_plan(config, workers=config.workers)
+        print("\n".join(lines))
+        return 0
     progress = Progress(0, enabled=args.progress, label=f"sweep {config.name}")
     try:
         result = run_sweep(

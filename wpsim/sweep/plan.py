@@ -21,6 +21,7 @@ import itertools
 import math
 import os
 import re
+import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
@@ -48,6 +49,7 @@ __all__ = [
     "Shard",
     "SweepPlan",
     "batches",
+    "describe_plan",
     "in_process_seconds",
     "plan",
     "seconds_per_step",
@@ -532,3 +534,60 @@ def in_process_seconds(config: SweepPlan) -> float:
     """The cost model's estimate of the sweep's wall time in this process, s: its robot-step
     bound times :func:`seconds_per_step` (one kernel thread, :data:`SIM_THREADS`)."""
     return config.cost().robot_steps * seconds_per_step(config)
+
+
+def describe_plan(
+    config: SweepPlan, workers: int | None = None, shown: int = 4
+) -> tuple[Plan, list[str]]:
+    """The lazy plan of a sweep and what ``wpsim sweep --plan`` prints of it: the shards, the
+    runs, the robot-step bound, the estimated time (the cost model of :func:`seconds_per_step`
+    on one core; on ``workers`` workers that divided, plus each task's
+    :data:`wpsim.distributed.TASK_OVERHEAD_S`) and the log's bytes (:meth:`SweepConfig.cost`),
+    the first and last ``shown`` shards, and the client's planning time. Nothing is listed or
+    drawn: the time and memory grow with the groups, not the runs."""
+    t0 = time.perf_counter()
+    lazy = Plan(config)
+    cost = config.cost()
+    seconds = in_process_seconds(config)
+    planned = time.perf_counter() - t0
+    n = workers if workers is not None else distributed.cores()
+    wall = seconds / n + lazy.n_shards * distributed.TASK_OVERHEAD_S / n
+    lines = [
+        f"sweep {config.name}: {lazy.n_runs:,} runs in {lazy.n_shards:,} shards "
+        f"({len(lazy.groups)} group(s) of one simulate call each; at most {lazy.task_size:,} "
+        "runs per shard)",
+        f"robot-steps: up to {cost.robot_steps:.4g} (each run's time limit)",
+        f"estimated time: ~{_duration(seconds)} of one core; ~{_duration(wall)} on {n} "
+        f"worker(s) ({distributed.TASK_OVERHEAD_S * 1e3:g} ms per task)",
+        f"estimated log: up to {budget.format_bytes(cost.log_bytes)} "
+        f"({cost.log_bytes / max(cost.robot_steps, 1):.3g} bytes per robot-step)",
+    ]
+    excess = [] if config.allow_large else cost.excess()
+    if excess:
+        lines.append("refused without --allow-large: " + "; ".join(excess))
+
+    def row(s: Shard) -> str:
+        g = lazy.groups[s.group]
+        return (
+            f"  shard {s.index}: {config.controllers[g.controller]}, "
+            f"dt {config.dts[g.dt]:g} s, tolerance {config.tolerances[g.tolerance]:g} mm, "
+            f"{config.robot_models[g.model]}: runs {s.lo:,}-{s.hi - 1:,} of its group "
+            f"({s.runs:,})"
+        )
+
+    if lazy.n_shards <= 2 * shown:
+        lines += [row(s) for s in lazy.shards()]
+    else:
+        lines += [row(s) for s in lazy.shards(0, shown)]
+        lines.append(f"  … {lazy.n_shards - 2 * shown:,} more shards …")
+        lines += [row(s) for s in lazy.shards(lazy.n_shards - shown)]
+    lines.append(f"planned in {planned * 1e3:.1f} ms; nothing simulated (--plan)")
+    return lazy, lines
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.3g} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.3g} min"
+    return f"{seconds / 3600:.3g} h"
