@@ -10,8 +10,10 @@ machine is shared with other jobs: its load average is recorded before and after
 
 Benchmarks and their ``extra_info``:
 
-- ``test_sweep_two_workers_against_one``: ``speedup`` = wall time on 1 worker / on 2 (the
-  target: at least 1.8 on 2 cores, asserted when the machine is idle at the start),
+- ``test_sweep_two_workers_against_one``: ``speedup`` = wall time on 1 worker / on 2, and
+  ``speedup_vs_pinned`` = the same sweep in-process pinned to one core / on 2 workers (the
+  target of issue 23: at least 1.8 on 2 idle cores; recorded as ``target_met``, never
+  asserted: a benchmark fails only when its result is wrong),
   ``robot_steps_per_s_1w`` / ``_2w``, ``cpu_ms_per_run_1w`` / ``_2w`` (the workers' CPU per
   run: equal when the second worker costs the first nothing), the tasks, the load;
   also ``in_process_s`` (the same sweep to one .mcap file in-process, the simulator's threads)
@@ -26,8 +28,10 @@ Benchmarks and their ``extra_info``:
 - ``test_million_run_estimate``: a paper estimate, from the figures above, of a sweep of 10^6
   runs (random sharp-turn polylines, logged as here) on 100 workers: the work, the tasks, the
   time the scheduler spends on them (``scheduler_bound``: more than the compute time), the
-  client's listing of the runs and pickling of the tasks (``client_bound``: the same test for
-  this serial work), the bytes to write and the write rate that keeps up.
+  client's planning measured at 10^6 and 10^8 runs (``client_plan_s_1e+06``, ``_1e+08``: the
+  lazy plan and every task made and pickled; ``client_bound``), the wall time modelled on 10,
+  100 and 1 000 workers (``wall_s_<W>w``), the bytes to write and the write rate that keeps
+  up.
 
 Under ``--benchmark-disable`` (the normal test run) each runs once, untimed, on a tiny sweep.
 ``nox -s bench -- -k distributed`` runs them alone.
@@ -165,6 +169,10 @@ def test_sweep_two_workers_against_one(benchmark, clusters, timed: bool, tmp_pat
         key=lambda r: r.seconds,
     )
     assert inproc.robot_steps == r1.robot_steps
+    # the same sweep in-process pinned to one core (its threads inherit this thread's affinity)
+    pinned = _pinned_to_one_core(cfg, tmp_path, REPEATS if timed else 1)
+    assert pinned.robot_steps == r1.robot_steps
+    assert open_log(pinned.path).runs.equals(open_log(inproc.path).runs)
 
     def once() -> None:  # the benchmark's own round: the sweep on 2 workers
         _sweep_on(cfg, c2, tmp_path / "w2")
@@ -184,6 +192,9 @@ def test_sweep_two_workers_against_one(benchmark, clusters, timed: bool, tmp_pat
     info["cpu_ms_per_run_1w"] = min(cpus[1]) / r1.runs * 1e3
     info["cpu_ms_per_run_2w"] = min(cpus[2]) / r2.runs * 1e3
     info["in_process_s"] = inproc.seconds
+    info["pinned_1core_s"] = pinned.seconds
+    info["speedup_vs_pinned"] = pinned.seconds / t2
+    info["in_process_vs_pinned"] = pinned.seconds / inproc.seconds
     info["local_cluster_start_s"] = clusters["start_s"]
     info["load_before"] = load_before[0]
     info["load_after"] = load_after[0]
@@ -191,15 +202,27 @@ def test_sweep_two_workers_against_one(benchmark, clusters, timed: bool, tmp_pat
     FIGURES["bytes_per_run"] = r1.bytes / r1.runs
     # a run's work: CPU seconds in a worker (less moved by other jobs than wall time)
     FIGURES["core_s_per_run"] = min(cpus[1]) / r1.runs
-    # The target (2 workers at least 1.8x one on 2 cores) needs the 2 cores: it is asserted on a
-    # machine idle when the benchmark starts (1-minute load average < 0.5); under other jobs'
-    # load the figures are recorded with the load, and the gate follows the speedup's history.
-    info["target_checked"] = timed and load_before[0] < 0.5
-    if info["target_checked"]:
-        assert t1 / t2 >= 1.8, (
-            f"2 workers / 1: {t1 / t2:.2f} (1 worker {t1:.1f} s, 2 workers {t2:.1f} s; load "
-            f"{load_before[0]:.2f} before, {load_after[0]:.2f} after)"
+    # The target (2 workers at least 1.8x the sweep pinned to one core, issue 23) is judged by
+    # the gate and the performance page from the history, never here: a benchmark fails only
+    # when its result is wrong (the tables above), so a missed target is still recorded.
+    info["target_speedup"] = 1.8
+    info["target_met"] = bool(timed and pinned.seconds / t2 >= 1.8)
+    info["machine_idle"] = load_before[0] < 0.5
+
+
+def _pinned_to_one_core(cfg: SweepConfig, tmp_path: Path, repeats: int) -> Any:
+    """The sweep in-process to one file with this process's affinity set to one core (the
+    batches then run one at a time: :func:`wpsim.sweep.run.batches_at_once` counts the cores
+    the process may use); the fastest of ``repeats``."""
+    before = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(before)})
+    try:
+        return min(
+            (run_sweep(cfg, tmp_path / f"pinned{i}.mcap") for i in range(repeats)),
+            key=lambda r: r.seconds,
         )
+    finally:
+        os.sched_setaffinity(0, before)
 
 
 def test_task_overhead(benchmark, clusters, timed: bool, tmp_path: Path) -> None:
@@ -224,7 +247,7 @@ def test_task_overhead(benchmark, clusters, timed: bool, tmp_path: Path) -> None
         client.submit(_noop, i, pure=False).result()
         trips.append(time.perf_counter() - t0)
     # the fixed cost of a shard: one run, no trace
-    cfg = dataclasses.replace(_tiny(), trace=False, pose_rate=0.0)
+    cfg = dataclasses.replace(_tiny(), seeds=range(1), trace="none", pose_rate=0.0)
     shard_walls = []
     from wpsim.logs.shards import ManifestWriter
     from wpsim.sweep import ShardTask
@@ -232,7 +255,7 @@ def test_task_overhead(benchmark, clusters, timed: bool, tmp_path: Path) -> None
     for i in range(10 if timed else 2):
         d = tmp_path / f"fixed{i}"
         writer = ManifestWriter.start(str(d), name="x", shards=1, runs=1, metadata={})
-        task = ShardTask(0, (cfg.runs()[0],), cfg, {}, str(d), writer.token)
+        task = ShardTask(0, cfg, {}, str(d), writer.token)
         t0 = time.perf_counter()
         run_shard(task)
         shard_walls.append(time.perf_counter() - t0)
@@ -261,34 +284,51 @@ def test_million_run_estimate(benchmark, timed: bool) -> None:
     if not all(k in FIGURES for k in needed):
         pytest.skip("needs the two benchmarks above in the same session")
     holder: list[dict[str, float]] = []
-    benchmark.pedantic(lambda: holder.append(estimate(FIGURES)), rounds=1, iterations=1)
+    sizes = PLANNED if timed else (10**4, 10**5)
+    planning = {n: client_planning(n) for n in sizes}
+    benchmark.pedantic(lambda: holder.append(estimate(FIGURES, planning)), rounds=1, iterations=1)
     est = holder[0]
     benchmark.extra_info.update(est)
     assert est["tasks"] > ESTIMATE_WORKERS  # enough tasks to keep 100 workers busy
 
 
-def estimate(fig: dict[str, float]) -> dict[str, float]:
-    """10^6 runs of this workload on 100 workers: work (core-s: the workers' CPU per run and
-    the fixed cost of each shard), tasks (of :func:`wpsim.sweep.task_size` runs), compute time
-    (work / workers), the scheduler's time (tasks x the overhead per task measured here, where
-    client, scheduler and workers share 2 cores: pessimistic), the client's time before the
-    last task is sent (listing the runs, :meth:`SweepConfig.runs`, and pickling the tasks,
-    measured here per run), the bytes written and the write rate that keeps up with it."""
+#: Sweep sizes whose client planning is timed (issue 23: <= 2 s at 10^6 runs, <= 10 s at 10^8).
+PLANNED = (10**6, 10**8)
+
+
+def client_planning(runs: int) -> dict[str, float]:
+    """What the client does before the first task of a ``runs``-run sweep (random sharp-turn
+    polylines, the new law) is sent: the lazy plan (:class:`wpsim.sweep.plan.Plan`) and every
+    task made and pickled (a task carries the sweep and its index, never its runs); the CPU
+    seconds, the tasks, and the bytes pickled per task."""
     import pickle
 
     from wpsim.sweep import ShardTask
+    from wpsim.sweep.plan import Plan
 
+    cfg = SweepConfig(
+        scenarios=("random",), seeds=range(runs), controllers=("new",), allow_large=True
+    )
+    c0 = time.process_time()
+    plan = Plan(cfg)
+    pickled = sum(len(pickle.dumps(ShardTask(i, cfg, {}, "/x", "t"))) for i in range(plan.n_shards))
+    return {
+        "seconds": time.process_time() - c0,
+        "tasks": plan.n_shards,
+        "task_bytes": pickled / plan.n_shards,
+    }
+
+
+def estimate(fig: dict[str, float], planning: dict[int, dict[str, float]]) -> dict[str, float]:
+    """10^6 runs of this workload on 100 workers (and the same on 10 and 1 000): work (core-s:
+    the workers' CPU per run and the fixed cost of each shard), tasks (of
+    :func:`wpsim.sweep.task_size` runs), compute time (work / workers), the scheduler's time
+    (tasks x the overhead per task measured here, where client, scheduler and workers share 2
+    cores: pessimistic), the client's planning (:func:`client_planning`, measured: the lazy
+    plan and every task pickled), the bytes written and the write rate that keeps up with it."""
     cfg = SweepConfig(scenarios=("random",), seeds=range(MILLION), controllers=("new",))
     per_task = task_size(cfg)
-    n_list = 5000
-    small = dataclasses.replace(cfg, seeds=range(n_list))
-    t0 = time.perf_counter()
-    runs = small.runs()
-    listing_per_run = (time.perf_counter() - t0) / n_list
-    t0 = time.perf_counter()
-    for i in range(0, n_list, per_task):
-        pickle.dumps(ShardTask(0, tuple(runs[i : i + per_task]), small, {}, "/x", "t"))
-    pickling_per_run = (time.perf_counter() - t0) / n_list
+    client = planning.get(MILLION, {"seconds": math.nan})["seconds"]
     tasks = math.ceil(MILLION / per_task)
     work = MILLION * fig["core_s_per_run"] + tasks * fig["shard_fixed_ms"] / 1e3
     compute = work / ESTIMATE_WORKERS
@@ -309,12 +349,16 @@ def estimate(fig: dict[str, float]) -> dict[str, float]:
         "scheduler_bound": scheduler > compute,
         "scheduler_wall_s": scheduler_wall,
         "scheduler_wall_share": scheduler_wall / compute,
-        "client_listing_s": MILLION * listing_per_run,
-        "client_pickling_s": MILLION * pickling_per_run,
-        # the client lists every run (drawing each random polyline) before the first task is
-        # sent: serial work that 100 workers do not share
-        "client_share": MILLION * (listing_per_run + pickling_per_run) / compute,
-        "client_bound": MILLION * (listing_per_run + pickling_per_run) > compute,
+        # the client plans lazily and sends ranges: serial work that the workers do not share
+        "client_plan_s": client,
+        "client_share": client / compute,
+        "client_bound": client > compute,
+        **{f"client_plan_s_{n:.0e}": p["seconds"] for n, p in planning.items()},
+        **{f"client_tasks_{n:.0e}": p["tasks"] for n, p in planning.items()},
+        **{f"client_task_bytes_{n:.0e}": p["task_bytes"] for n, p in planning.items()},
+        # the wall time on 10, 100 and 1 000 workers: the client's planning, then the larger of
+        # the compute and the scheduler's time (docs/cluster.md)
+        **{f"wall_s_{w}w": client + max(work / w, scheduler) for w in (10, ESTIMATE_WORKERS, 1000)},
         "bytes": data,
         "write_gb_per_s": data / compute / 1e9,
     }

@@ -24,6 +24,12 @@ assert: speed depends on the machine and its load):
 - ``test_trace_encodings``: bytes per row of each primary column under each encoding (the table
   in :mod:`wpsim.logs.codec`); ``test_packed_codec_vs_protobuf``: the hand-written packed-column
   encoder against the protobuf package's classes; ``test_chunk_crc``: CRC-32 against zstd.
+- ``test_sweep_share_of_simulator`` (issue 23): 4 000 random sharp-turn polylines with the new
+  law, swept with ``--trace none --pose-rate 0``, ``--trace none`` (10 Hz poses) and the full
+  trace, each sweep's robot-steps/s as a share of :func:`wpsim.sim.simulate`'s on the same runs
+  in the same session (``share_<mode>``; targets ≥ 0.5 with ``--trace none`` and ≥ 0.25 with
+  the full trace, judged from the history, never asserted), and the microseconds per run
+  outside the simulator (``us_per_run_outside_<mode>``).
 - ``test_mcap_package_writer``, ``test_mcap_package_reader``: the ``mcap`` package's writer and
   reader against wpsim's on the same records, ``package_time_ratio`` (the package's time over
   wpsim's; :mod:`wpsim.logs.mcapio` keeps its own code where it is above ~1.1).
@@ -493,3 +499,97 @@ def _wall_of(fn) -> float:
     t0 = time.perf_counter()
     fn()
     return time.perf_counter() - t0
+
+
+#: The sweeps of :func:`test_sweep_share_of_simulator`: (label, trace, pose rate in Hz).
+SHARE_MODES = (("none_nopose", "none", 0.0), ("none", "none", 10.0), ("full", "full", 10.0))
+#: Its polylines (issue 23's measurement: 4 000 random sharp-turn polylines, the new law).
+SHARE_PATHS = 4000
+
+
+def simulate_alone(cfg: SweepConfig) -> tuple[int, float, int]:
+    """The sweep's runs through :func:`wpsim.sim.simulate` alone: its batches expanded as the
+    sweep expands them (untimed), then simulated one after the other with no trace, no legs and
+    no log, on the simulator's default threads; (robot-steps, wall seconds, arrived)."""
+    from wpsim.robot import PRESETS
+    from wpsim.sim import simulate
+    from wpsim.sweep.batch import expand
+    from wpsim.sweep.plan import Plan
+
+    plan = Plan(cfg)
+    robot = PRESETS[cfg.robot]
+    ready = []
+    for shard in plan.shards():
+        batch = expand(cfg, plan, shard)
+        paths = batch.paths.path_batch()
+        ready.append((batch, paths, batch.start(paths)))
+    steps = arrived = 0
+    t0 = time.perf_counter()
+    for batch, paths, start in ready:
+        run = simulate(
+            paths,
+            controllers.get(batch.controller),
+            batch.gains,
+            robot=robot,
+            settings=batch.settings,
+            start=start,
+            path_index=batch.path,
+            robot_model=batch.model,
+            noise_ids=batch.run,
+        ).run
+        steps += int((run.steps + 1).sum())
+        arrived += int(run.arrived.sum())
+    return steps, time.perf_counter() - t0, arrived
+
+
+def test_sweep_share_of_simulator(benchmark, tmp_path: Path, size: int | None) -> None:
+    benchmark.group = "logging"
+    base = SweepConfig.from_toml("data/sweeps/random-sharp.toml")
+    timed = size is not None
+    cfg = dataclasses.replace(
+        base,
+        name="share",
+        seeds=range(SHARE_PATHS if timed else 4),
+        controllers=("new",),
+        gains=tuple(g for g in base.gains if g[0] == "new"),  # the paper's point A
+        t_max=None if timed else 8.0,
+    )
+    rounds = 2 if timed else 1
+    alone = min((simulate_alone(cfg) for _ in range(rounds)), key=lambda r: r[1])
+    info = benchmark.extra_info
+    info["runs"] = cfg.n_runs
+    info["robot_steps"] = alone[0]
+    info["robot_steps_per_s_simulate"] = alone[0] / alone[1]
+    info["load_before"] = os.getloadavg()[0]
+    last: list = []
+    for label, trace, pose_rate in SHARE_MODES:
+        mode = dataclasses.replace(cfg, trace=trace, pose_rate=pose_rate)
+        results = []
+        for i in range(rounds):
+            results.append(run_sweep(mode, tmp_path / f"{label}{i}.mcap"))
+            if i:
+                os.remove(results[-2].path)
+        result = min(results, key=lambda r: r.seconds)
+        # the result: the same runs, steps and arrivals as the simulator alone, a complete log
+        assert (result.runs, result.robot_steps, result.arrived) == (
+            cfg.n_runs,
+            alone[0],
+            alone[2],
+        )
+        assert open_log(results[-1].path).n_complete == cfg.n_runs
+        rate = result.robot_steps / result.seconds
+        info[f"robot_steps_per_s_{label}"] = rate
+        info[f"share_{label}"] = rate / info["robot_steps_per_s_simulate"]
+        info[f"us_per_run_outside_{label}"] = (result.seconds - alone[1]) / cfg.n_runs * 1e6
+        info[f"bytes_per_run_{label}"] = result.bytes / cfg.n_runs
+        last = [mode, result]
+    info["load_after"] = os.getloadavg()[0]
+    # targets (issue 23), recorded for the gate and the performance page, never asserted
+    info["target_met_none"] = info["share_none"] >= 0.5
+    info["target_met_full"] = info["share_full"] >= 0.25
+
+    def once() -> None:  # the benchmark's own round: the full-trace sweep
+        run_sweep(last[0], tmp_path / "timed.mcap", overwrite_partial=True)
+        os.remove(tmp_path / "timed.mcap")
+
+    benchmark.pedantic(once, rounds=1, iterations=1)
