@@ -167,13 +167,25 @@ def test_a_shard_is_found_by_arithmetic_alone() -> None:
 
 @given(hst.integers(1, 10**9), hst.integers(1, 10**6))
 def test_batches_cover_a_group(size: int, per: int) -> None:
+    """The cut of a group into batches (as Plan.shard cuts it): every batch non-empty, at most
+    ``per`` runs unless the group is cut for the second core, sizes differing by at most one,
+    every run covered. The bounds are checked at the batches' ends only (k may be 10^9)."""
     k = batches_of(size, per)
-    bounds = [round(i * size / k) for i in range(k + 1)]
-    sizes = np.diff(bounds)
+    assert -(-size // per) <= k <= size
+    if size >= 2048:
+        assert k >= 2
+
+    def bound(i: int) -> int:
+        return round(i * size / k)
+
+    probe = sorted({*range(min(k, 50) + 1), *range(max(0, k - 50), k + 1)})
+    bounds = [bound(i) for i in probe]
+    assert bounds[0] == 0
     assert bounds[-1] == size
-    assert (sizes > 0).all()
-    assert sizes.max() - sizes.min() <= 1
-    assert sizes.max() <= max(per, -(-size // k))
+    sizes = [bound(i + 1) - bound(i) for i in probe if i < k]
+    assert min(sizes) > 0
+    assert max(sizes) - min(sizes) <= 1
+    assert max(sizes) <= max(per, -(-size // k))
 
 
 def test_many_messages_encode_as_one_by_one() -> None:
