@@ -79,7 +79,7 @@ def test_flags_over_a_file_replace_an_exclusive_set_as_a_whole() -> None:
             "tune",
             TuneKeys,
             {"config", "compare", "seeds", "compare_algorithms", "no_log", "json", "rows"}
-            | {"progress"},
+            | {"plan", "progress"},
         ),
     ],
 )

@@ -229,3 +229,17 @@ def test_plan_flag_prints_the_plan_without_simulating(
         assert word in text
     assert "refused without --allow-large" in text
     assert not out.exists()
+
+
+def test_tune_plan_flag_prints_the_cost_without_simulating(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from wpsim.cli import main
+
+    out = tmp_path / "never"
+    assert main(["tune", "--controller", "new", "--seed", "0", "--out", str(out), "--plan"]) == 0
+    text = capsys.readouterr().out
+    assert "tune new seed 0: 5,000 evaluations (50 iterations of 100)" in text
+    assert "robot-steps" in text
+    assert "nothing simulated" in text
+    assert not out.exists()

@@ -138,6 +138,12 @@ _FLAGS_ONLY = {
         ),
     ),
     "out": (
+        switch(
+            "plan",
+            "print what each tuning would run (evaluations, runs, robot-steps, estimated time "
+            "and bytes) and exit without simulating",
+            group="output",
+        ),
         switch("no-log", "write no files", group="output"),
         switch("json", "print JSON instead of text", group="output"),
         Key(
@@ -194,6 +200,23 @@ def configs_from_args(args: argparse.Namespace) -> list[TuneConfig]:
     return configs
 
 
+def _plan(config: TuneConfig) -> str:
+    """What ``wpsim tune --plan`` prints of one tuning: its cost estimate
+    (:meth:`TuneConfig.cost`) and the time the sweep's cost model gives its robot-step bound
+    (:data:`wpsim.sweep.plan.SIM_S_PER_STEP`, one core, no trace)."""
+    from wpsim.sweep.plan import SIM_S_PER_STEP
+
+    cost = config.cost()
+    iterations = -(-config.evaluations // config.n_particles)
+    return (
+        f"tune {config.controller} seed {config.seed}: {config.evaluations:,} evaluations "
+        f"({iterations:,} iterations of {config.n_particles}); {cost.describe()}; its "
+        f"simulation ~{cost.robot_steps * SIM_S_PER_STEP:.3g} s of one core at most (the "
+        "sweep's cost model; the optimiser's own time not included); nothing simulated "
+        "(--plan)"
+    )
+
+
 #: Leading words of :meth:`TuneConfig.resolve`'s messages and the keys (flags) they come from.
 _FIELD_KEYS = {
     "evaluations": "evaluations",
@@ -221,6 +244,9 @@ def _flag_message(message: str, flags: TuneKeys, file: str | None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     configs = configs_from_args(args)  # every check before the first simulation
+    if args.plan:
+        print("\n".join(_plan(c) for c in configs))
+        return 0
     if args.compare_algorithms is not None:
         return _run_comparison(args, configs)
     results: list[TuneResult] = [
