@@ -74,12 +74,12 @@ def test_flags_over_a_file_replace_an_exclusive_set_as_a_whole() -> None:
 @pytest.mark.parametrize(
     ("command", "keys", "flags_only"),
     [
-        ("sweep", SweepKeys, {"config", "force", "progress"}),
+        ("sweep", SweepKeys, {"config", "force", "plan", "progress"}),
         (
             "tune",
             TuneKeys,
             {"config", "compare", "seeds", "compare_algorithms", "no_log", "json", "rows"}
-            | {"progress", "force"},
+            | {"plan", "progress", "force"},
         ),
     ],
 )

@@ -20,6 +20,7 @@ and writes what they return.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 
 import numba
@@ -28,8 +29,9 @@ import numpy as np
 from wpsim.kernel import stages as st
 
 #: Bits of mantissa kept by the |T| histograms of the leg statistics (relative bin width
-#: 2^-HIST_BITS; see :func:`hist_value`).
-HIST_BITS = 8
+#: 2^-HIST_BITS; see :func:`hist_value`); the bins are the kernel's
+#: (:func:`wpsim.kernel.stages.hist_bin`).
+HIST_BITS = st.HIST_BITS
 _SHIFT = np.uint64(52 - HIST_BITS)
 
 
@@ -45,12 +47,9 @@ L_SUM_T, L_SUM_SQ, L_MAX_T, L_SUM_DV, L_EFFORT = range(5)
 N_LEG_F = 5
 L_RUN, L_LEG, L_SAMPLES, L_FIRST, L_LAST, L_SAT, L_HIST = range(7)
 N_LEG_I = 7
-#: Histogram bins kept per slot: |T| from 2^-HIST_EXP_MIN to 2^HIST_EXP_MAX mm (smaller values
-#: go to the first bin, larger ones to the last).
-HIST_EXP_MIN = -24
-HIST_EXP_MAX = 24
-HIST_BASE = ((1023 + HIST_EXP_MIN) << HIST_BITS) if HIST_EXP_MIN > -1023 else 0
-N_HIST = (HIST_EXP_MAX - HIST_EXP_MIN) << HIST_BITS
+#: Histogram bins kept per slot (:data:`wpsim.kernel.stages.N_HIST`).
+HIST_BASE = st.HIST_BASE
+N_HIST = st.N_HIST
 
 
 @numba.njit(cache=True, nogil=True)
@@ -101,18 +100,7 @@ def _close_leg(slot, run_id, acc, iacc, hist, legs_f, legs_i, n_legs, pairs, n_p
     return legs_f, legs_i, n_legs + 1, pairs, n_pairs
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _hist_bin(a):
-    """The slot-histogram bin (0 … N_HIST − 1) of |T| = ``a`` >= 0: ``(bits of a) >> (52 −
-    HIST_BITS)`` less HIST_BASE, clipped, computed exactly through frexp (a = m 2^e, m in
-    [0.5, 1): the biased exponent is e + 1022 and the top mantissa bits floor((2m − 1) 2^b))."""
-    if not a > 0.0:
-        return 0
-    if a == math.inf:
-        return N_HIST - 1
-    m, e = math.frexp(a)
-    b = ((e + 1022) << HIST_BITS) + np.int64(math.floor((2.0 * m - 1.0) * (1 << HIST_BITS)))
-    return min(max(b - HIST_BASE, 0), N_HIST - 1)
+_hist_bin = st.hist_bin
 
 
 # The open leg of a slot, kept in locals while a segment is added (as tuples, to pass them to
@@ -345,6 +333,150 @@ def merge_histograms(hist_start, hist_size, leg_group, bins, counts, n_groups):
         for j in range(hist_start[i], hist_start[i] + hist_size[i]):
             dense[g, np.int64(bins[j]) - lo] += counts[j]
     return dense, lo
+
+
+#: 64-bit words of a bitmap of the histogram bins.
+N_WORDS = -(-N_HIST // 64)
+
+
+@numba.njit(inline="always")
+def _lowest_bit(word):
+    """The index of the lowest set bit of a non-zero uint64 (exact: a power of two is exact in
+    float64)."""
+    return np.int64(math.log2(np.float64(word & (~word + np.uint64(1)))))
+
+
+@numba.njit(cache=True, nogil=True)
+def _histograms(bins, run_counts, n_legs, samples, scratch, used, out_bins, out_counts):
+    """The |T| histograms of legs from their runs' bins (see :func:`leg_histograms`); a (0,)
+    sizes array when a run's legs do not hold as many samples as it has bins. Each leg is
+    counted in the dense ``scratch`` (N_HIST int32, 48 KiB: it stays in the L2 cache; zero on
+    entry and exit) and read back in bin order through ``used``, a bitmap of the bins it
+    touched (one word per 64 bins)."""
+    sizes = np.empty(samples.shape[0], np.int64)
+    one = np.uint64(1)
+    leg = 0
+    pos = 0
+    p = 0
+    for j in range(run_counts.shape[0]):
+        want = 0
+        for g in range(n_legs[j]):
+            want += samples[leg + g]
+        if want != run_counts[j]:
+            return np.empty(0, np.int64), out_bins[:0], out_counts[:0]
+        for _g in range(n_legs[j]):
+            lo = N_HIST
+            hi = -1
+            for q in range(pos, pos + samples[leg]):
+                b = np.int64(bins[q])
+                scratch[b] += 1
+                used[b >> 6] |= one << np.uint64(b & 63)
+                lo = min(lo, b)
+                hi = max(hi, b)
+            pos += samples[leg]
+            start = p
+            if hi >= lo:
+                for w in range(lo >> 6, (hi >> 6) + 1):
+                    word = used[w]
+                    while word:
+                        b = (w << 6) + _lowest_bit(word)
+                        out_bins[p] = b + HIST_BASE
+                        out_counts[p] = scratch[b]
+                        p += 1
+                        scratch[b] = 0
+                        word &= word - one
+                    used[w] = np.uint64(0)
+            sizes[leg] = p - start
+            leg += 1
+    return sizes, out_bins[:p], out_counts[:p]
+
+
+def leg_histograms(
+    bins: np.ndarray, run_counts: np.ndarray, n_legs: np.ndarray, samples: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The |T| histograms of the legs of R runs from every sample's bin
+    (:func:`wpsim.kernel.stages.hist_bin`, as :class:`wpsim.sim.LegHandover` hands them over):
+    ``bins`` the runs' bins one run after the other, each in step order (run j has
+    ``run_counts[j]`` of them), cut into run j's ``n_legs[j]`` legs of ``samples`` (flat, run by
+    run, leg by leg) samples each. Returns
+    (each leg's pair count (L,), the pairs' bins (with HIST_BASE), their counts): the pairs,
+    in the order, that :class:`LegStatistics` gives; the last two are views of this thread's
+    scratch arrays, valid until its next call.
+
+    Raises:
+        ValueError: a run's legs do not hold as many samples as it has bins.
+    """
+    samples = np.ascontiguousarray(samples, dtype=np.int64)
+    bins = np.ascontiguousarray(bins, dtype=np.uint16)
+    buffers = _buffers(bins.shape[0])
+    sizes, out_bins, out_counts = _histograms(
+        bins,
+        np.ascontiguousarray(run_counts, dtype=np.int64),
+        np.ascontiguousarray(n_legs, dtype=np.int64),
+        samples,
+        *buffers,
+    )
+    if sizes.shape[0] != np.asarray(samples).shape[0]:
+        raise ValueError("the legs' samples do not add up to the samples of their runs")
+    return sizes, out_bins, out_counts
+
+
+_SCRATCH = threading.local()
+
+
+def _buffers(total: int) -> tuple[np.ndarray, ...]:
+    """This thread's scratch arrays of :func:`_histograms` (the dense histogram, its bitmap,
+    room for ``total`` pairs), grown as needed and kept (fresh arrays of a hand-over's size
+    cost a page fault per 4 KiB: several ns a sample)."""
+    held = getattr(_SCRATCH, "buffers", None)
+    if held is None or held[2].shape[0] < total:
+        n = max(total, 0 if held is None else held[2].shape[0])
+        held = (
+            np.zeros(N_HIST, np.int32),
+            np.zeros(N_WORDS, np.uint64),
+            np.empty(n, np.int64),
+            np.empty(n, np.int64),
+        )
+        _SCRATCH.buffers = held
+    return held
+
+
+def leg_columns(
+    run_ids: np.ndarray, legs: np.ndarray
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The LegSummaries columns of runs ``run_ids`` (R,) from their per-leg sums ``legs``
+    ((R, M, N_LEG), :func:`wpsim.sim.simulate`'s ``legs``): every leg with samples, by run in
+    the order given and by leg within each. Returns (the :data:`wpsim.logs.schemas.LEG_FIELDS`
+    columns, the safety columns :data:`wpsim.safety.LEG_COLUMNS`; the turn columns NaN for
+    leg 0)."""
+    from wpsim.safety import LEG_COLUMNS
+
+    r, g = np.nonzero(legs[:, :, st.LG_SAMPLES] > 0)
+    sel = legs[r, g]
+    cols = {
+        "run": np.asarray(run_ids)[r],
+        "leg": g,
+        "samples": sel[:, st.LG_SAMPLES],
+        "first_step": sel[:, st.LG_FIRST],
+        "last_step": sel[:, st.LG_LAST],
+        "sum_abs_cross_track": sel[:, st.LG_ABS_T],
+        "sum_sq_cross_track": sel[:, st.LG_SQ_T],
+        "max_abs_cross_track": sel[:, st.LG_MAX_T],
+        "sum_abs_velocity_error": sel[:, st.LG_ABS_DV],
+        "angular_effort": sel[:, st.LG_EFFORT],
+        "saturated": sel[:, st.LG_SAT],
+    }
+    cut = np.where(g == 0, np.nan, sel[:, st.LG_CUT])
+    over = np.where(g == 0, np.nan, sel[:, st.LG_OVER])
+    values = (
+        sel[:, st.LG_MAX_D],
+        sel[:, st.LG_SUM_D],
+        sel[:, st.LG_OUT_N],
+        sel[:, st.LG_OUT_D],
+        cut,
+        over,
+    )
+    return cols, dict(zip(LEG_COLUMNS, values, strict=True))
 
 
 def hist_value(bins: np.ndarray) -> np.ndarray:

@@ -151,9 +151,48 @@ class TraceSink(Protocol):
     A block holds rows of many runs in any order (continuous batching interleaves them), but
     each run's rows arrive in increasing step order, across blocks too. The arrays are only
     valid during the call. Calls come from one thread at a time (perhaps not the caller's).
+
+    A sink that needs only some of the fields or rows says so in attributes: ``trace_fields``
+    (a set of field names; ``waypoint`` and ``tick`` then always come), and ``trace_rows`` (steps,
+    ticks): rows only of the samples whose step is a multiple of ``steps`` or whose tick is a
+    multiple of ``ticks`` (0: none; default (1, 0), every sample; (0, 0): no rows at all). The
+    kernel then writes and the simulator derives only those (a sweep logged without a trace
+    needs the pose of its Foxglove pose ticks alone). ``fields["tick"]`` (R,) int64 is each
+    row's tick on the kernel's clock (a run's step i is at its start tick + i; one tick steps
+    every run in flight once; :attr:`LegHandover.start`).
     """
 
     def record_rows(self, run: I64, step: I64, fields: dict[str, np.ndarray]) -> None: ...
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class LegHandover:
+    """What :func:`simulate` hands a ``legs`` callback of completed runs (R of them), just
+    before ``on_complete`` gets their metrics.
+
+    Attributes:
+        robots: (R,) their indices.
+        sums: (R, M, N_LEG) per-leg sums (:data:`wpsim.kernel.stages.LG_SAMPLES` …; row g is
+            leg g, the samples whose active waypoint is g + 1; M the most waypoints of the
+            batch's polylines).
+        bins: (Σ n_i + 1,) uint16 the |T| histogram bin of every sample
+            (:func:`wpsim.kernel.stages.hist_bin`), run by run in the order of ``robots``, each
+            in step order; counts: (R,) each run's samples (n + 1).
+        start: (R,) each run's start tick on the kernel's clock (its step 0).
+        tick: the last tick the kernel has stepped.
+    """
+
+    robots: I64
+    sums: F64
+    bins: np.ndarray
+    counts: I64
+    start: I64
+    tick: int
+
+
+#: ``legs=`` of :func:`simulate` as a callback: it gets a :class:`LegHandover` each time runs
+#: complete.
+LegsCallback = Callable[[LegHandover], None]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -231,6 +270,9 @@ class SimResult:
             on-disk cache, s (0 when this process had it already).
         compiled_from_cache: the kernel was loaded from the on-disk cache, not compiled.
         robot_model: the robot model simulated (:class:`wpsim.realism.Realism`).
+        legs: (N, M, N_LEG) per-leg sums of each robot (``legs=True``; see
+            :class:`LegHandover`), else None; leg_bins: then each robot's |T| bins, in step
+            order (a tuple of (n_j + 1,) uint16 arrays).
     """
 
     run: RunMetrics
@@ -247,6 +289,8 @@ class SimResult:
     compile_seconds: float = 0.0
     compiled_from_cache: bool = False
     robot_model: Realism = IDEAL
+    legs: F64 | None = None
+    leg_bins: tuple[np.ndarray, ...] | None = None
 
     @property
     def metrics(self) -> pl.DataFrame:
@@ -285,7 +329,7 @@ CompletionCallback = Callable[[I64, RunMetrics], None]
 
 
 def simulate(
-    paths: Polyline | Sequence[Polyline],
+    paths: Polyline | Sequence[Polyline] | PathBatch,
     controller: Controller,
     gains: object = None,
     *,
@@ -301,11 +345,14 @@ def simulate(
     report_every: int | None = None,
     robot_model: Realism | str | None = None,
     noise_ids: Sequence[int] | None = None,
+    legs: bool | LegsCallback = False,
 ) -> SimResult:
     """Simulate N runs until each has arrived or timed out.
 
     Args:
-        paths: one polyline shared by all robots, or a sequence of polylines.
+        paths: one polyline shared by all robots, a sequence of polylines, or a
+            :class:`~wpsim.paths.PathBatch` of them (built without Polyline objects, e.g. by a
+            sweep for a whole batch at once).
         controller: the control law: a compiled scalar ``law`` or a batched ``command`` (see
             :mod:`wpsim.controllers`).
         gains: (K,) gains for every robot or (N, K) per robot; None for the controller's defaults.
@@ -335,6 +382,9 @@ def simulate(
         noise_ids: (N,) each run's own id, whose noise (with the model's ``noise_seed``) it
             draws; by default 0 … N−1. A run's result depends only on its id and inputs: a
             batch of N runs with ids I equals N runs of one with ids I[j], bit for bit.
+        legs: the per-leg sums of each run (what a sweep's ``/wpsim/legs`` channel holds,
+            computed in the kernel as it computes the run's sums): True to keep them in
+            :attr:`SimResult.legs`, or a :data:`LegsCallback` to receive them as runs complete.
 
     Returns:
         A :class:`SimResult`. Memory is O(N) without a trace.
@@ -350,13 +400,19 @@ def simulate(
     from wpsim.controllers import check
 
     check(controller, getattr(controller, "name", repr(controller)))
-    polylines = [paths] if isinstance(paths, Polyline) else list(paths)
-    batch = PathBatch.from_polylines(polylines)
+    if isinstance(paths, PathBatch):
+        batch = paths
+        polylines = list(batch.polylines)
+        n_paths = int(batch.xy.shape[0])
+    else:
+        polylines = [paths] if isinstance(paths, Polyline) else list(paths)
+        batch = PathBatch.from_polylines(polylines)
+        n_paths = len(polylines)
     sizes = {}
     if path_index is not None:
         sizes["path_index"] = len(path_index)
-    elif len(polylines) > 1:
-        sizes["paths"] = len(polylines)
+    elif n_paths > 1:
+        sizes["paths"] = n_paths
     if gains is not None and np.ndim(gains) == 2:
         sizes["gains"] = np.shape(gains)[0]
     if start is not None:
@@ -371,11 +427,11 @@ def simulate(
         )
     n = next(iter(sizes.values())) if sizes else 1
     if path_index is None:
-        rows = np.zeros(n, np.int64) if len(polylines) == 1 else np.arange(n, dtype=np.int64)
+        rows = np.zeros(n, np.int64) if n_paths == 1 else np.arange(n, dtype=np.int64)
     else:
         rows = np.asarray(path_index, dtype=np.int64)
-        if rows.ndim != 1 or ((rows < 0) | (rows >= len(polylines))).any():
-            raise ValueError(f"path_index must be (N,) indices into the {len(polylines)} paths")
+        if rows.ndim != 1 or ((rows < 0) | (rows >= n_paths)).any():
+            raise ValueError(f"path_index must be (N,) indices into the {n_paths} paths")
     g = _gains_array(controller, gains, n)
     if start is None:
         x0 = batch.xy[rows, 0, 0].copy()
@@ -403,6 +459,18 @@ def simulate(
                 f"trace must be a bool or a sink with record_rows(run, step, fields), got "
                 f"{type(sink).__name__}"
             )
+    wanted = getattr(sink, "trace_fields", None)
+    wanted = None if wanted is None else frozenset(wanted)
+    trace_rows = tuple(int(v) for v in getattr(sink, "trace_rows", (1, 0)))
+    if len(trace_rows) != 2 or min(trace_rows) < 0:
+        raise ValueError(f"trace_rows must be (steps, ticks), each >= 0, got {trace_rows}")
+    rows_sink = None if trace_rows == (0, 0) else sink  # no rows wanted: no trace buffer
+    if legs is None:
+        legs = False
+    if legs is not True and legs is not False and not callable(legs):
+        raise TypeError(f"legs must be a bool or a callable(LegHandover), got {legs!r}")
+    kept: list[LegHandover] = []
+    legs_cb = legs if callable(legs) else (kept.append if legs is True else None)
     dt = float(settings.dt)
     exact = settings.integrator == "exact"
     realism = _realism(robot_model)
@@ -443,7 +511,9 @@ def simulate(
         work=float(np.minimum(n_limit + 1.0, 1.5 * nominal + 1.0).sum()),
         **extra,  # type: ignore[arg-type]
     )
-    rows_cb, done_cb = _callbacks(sink, on_complete, dt)
+    rows_cb, done_cb = _callbacks(rows_sink, on_complete, dt, wanted, legs_cb)
+    with_legs = legs is not False
+    names = trace_schema.kernel_rows(wanted)
     user_sink = sink is not None and not isinstance(sink, _Recorder)
     max_ticks = report_every or engine.MAX_TICKS
     name = controller.name
@@ -467,6 +537,9 @@ def simulate(
             rows=rows_cb,
             done=done_cb,
             max_ticks=max_ticks,
+            legs=with_legs,
+            names=names,
+            trace_rows=trace_rows,
         )
         engine_name = "fused"
     else:
@@ -480,6 +553,9 @@ def simulate(
             rows=rows_cb,
             done=done_cb,
             max_ticks=max_ticks,
+            legs=with_legs,
+            names=names,
+            trace_rows=trace_rows,
         )
         engine_name = "batched"
     if outcome.error is not None:
@@ -496,14 +572,30 @@ def simulate(
         gain_names=tuple(controller.gain_names),
         settings=settings,
         robot=robot,
-        path_names=tuple(polylines[r].name for r in rows),
+        path_names=(
+            tuple(polylines[r].name for r in rows)
+            if polylines
+            else tuple(f"path-{r}" for r in rows)
+        ),
         engine=engine_name,
         threads=outcome.threads,
         lanes=outcome.lanes,
         compile_seconds=kernel.compile_seconds,
         compiled_from_cache=kernel.cached,
         robot_model=realism,
+        legs=outcome.out_legs if legs is True else None,
+        leg_bins=_bins_by_robot(kept, n) if legs is True else None,
     )
+
+
+def _bins_by_robot(handovers: list[LegHandover], n: int) -> tuple[np.ndarray, ...]:
+    """Each robot's |T| bins from the hand-overs (n robots)."""
+    out: list[np.ndarray] = [np.zeros(0, np.uint16)] * n
+    for h in handovers:
+        ends = np.cumsum(h.counts)
+        for j, r in enumerate(h.robots.tolist()):
+            out[r] = h.bins[ends[j] - h.counts[j] : ends[j]]
+    return tuple(out)
 
 
 @functools.cache
@@ -567,22 +659,34 @@ def _work_queue(n: int, work: float) -> engine.Runs:
 
 
 def _callbacks(
-    sink: object, on_complete: CompletionCallback | None, dt: float
+    sink: object,
+    on_complete: CompletionCallback | None,
+    dt: float,
+    wanted: frozenset[str] | None = None,
+    legs: LegsCallback | None = None,
 ) -> tuple[engine.RowsCallback | None, engine.DoneCallback | None]:
-    """The engine's callbacks: kernel trace rows to :data:`TRACE_FIELDS` for the sink; completed
-    runs to their metrics for ``on_complete``."""
+    """The engine's callbacks: kernel trace rows to :data:`TRACE_FIELDS` (those ``wanted``)
+    for the sink; completed runs to their per-leg sums for ``legs`` and their metrics for
+    ``on_complete``."""
     rows_cb = None
     if sink is not None:
         deliver = sink.record_rows  # type: ignore[attr-defined]
 
         def rows_cb(run: I64, step: I64, raw: dict[str, np.ndarray]) -> None:
-            deliver(run, step, trace_schema.derive(step, raw, dt))
+            fields = trace_schema.derive(step, raw, dt, wanted)
+            if wanted is not None:  # a sink that chose its fields gets the ticks too
+                fields["tick"] = raw["tick"]
+            deliver(run, step, fields)
 
     done_cb = None
-    if on_complete is not None:
+    if on_complete is not None or legs is not None:
 
-        def done_cb(run: I64, out_f: F64, out_i: I64) -> None:
-            on_complete(run, RunMetrics.from_sums(out_f[run], out_i[run], dt))
+        def done_cb(run: I64, out_f: F64, out_i: I64, out_legs: F64, bins: tuple | None) -> None:
+            if legs is not None and bins is not None:
+                flat, counts, tick = bins
+                legs(LegHandover(run, out_legs[run], flat, counts, out_i[run, st.O_START], tick))
+            if on_complete is not None:
+                on_complete(run, RunMetrics.from_sums(out_f[run], out_i[run], dt))
 
     return rows_cb, done_cb
 

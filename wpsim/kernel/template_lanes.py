@@ -16,9 +16,10 @@ A. **control** (:func:`control_inputs`, then the law): at a control update, the 
    selector (eq. 11), the errors (eq. 3, 4, 9, 10), then the law's command. The law is called
    by the fused kernel (:mod:`wpsim.kernel.template_fused`, the law compiled in) or, for a
    batched controller, from Python between :func:`before` and :func:`after`;
-B. **actuation and accounting** (:func:`act_plain`, :func:`act_traced`): at a control update the
+B. **actuation and accounting** (:func:`act`): at a control update the
    soft limits, eq. 7 and the wheel clip (and the latency FIFO); every step the actuators, eq. 5,
-   the metric sums and the safety metrics on the true pose, the trace row, the end of a run;
+   the metric sums and the safety metrics on the true pose, and for a logged simulation the
+   per-leg sums and the trace row; the end of a run;
 C. **integration** (:func:`advance`): the posture update (eq. 2) of the lanes still running, and
    the encoders.
 
@@ -265,13 +266,24 @@ def actuate(fs, ints, lane, apar):
 
 
 @numba.njit(inline="always")
-def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d, cross, odo):
-    """Write the lane's trace row ``n`` (rows :data:`wpsim.kernel.stages.T_X` …)."""
+def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d, cross, odo, level):
+    """Write the lane's trace row ``n`` (rows :data:`wpsim.kernel.stages.T_X` …): the int rows,
+    and the float rows of ``level`` (``TRACE_ALL``, ``TRACE_POSE``: x, y, θ and T,
+    ``TRACE_CROSS``: T)."""
+    tr_i[st.T_RUN, n] = ints[lane, st.RUN]
+    tr_i[st.T_STEP, n] = step
+    tr_i[st.T_WAYPOINT, n] = ints[lane, st.K]
+    tr_i[st.T_TICK, n] = ints[lane, st.START_TICK] + step
+    tr_f[st.T_CROSS, n] = cross
+    if level == st.TRACE_CROSS:
+        return
     x = fs[lane, st.X]
     y = fs[lane, st.Y]
     tr_f[st.T_X, n] = x
     tr_f[st.T_Y, n] = y
     tr_f[st.T_TH, n] = fs[lane, st.TH]
+    if level == st.TRACE_POSE:
+        return
     tr_f[st.T_V_CMD, n] = fs[lane, st.U_V]
     tr_f[st.T_W_CMD, n] = fs[lane, st.U_W]
     tr_f[st.T_V, n] = v
@@ -280,7 +292,6 @@ def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d,
     tr_f[st.T_WL, n] = wl_c
     tr_f[st.T_XE, n] = fs[lane, st.U_XE]
     tr_f[st.T_YE, n] = fs[lane, st.U_YE]
-    tr_f[st.T_CROSS, n] = cross
     if REAL:
         tr_f[st.T_WRD, n] = wr_d
         tr_f[st.T_WLD, n] = wl_d
@@ -292,13 +303,66 @@ def trace_row(tr_f, tr_i, n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d,
             tr_f[st.T_XH, n] = x
             tr_f[st.T_YH, n] = y
             tr_f[st.T_THH, n] = fs[lane, st.TH]
-    tr_i[st.T_RUN, n] = ints[lane, st.RUN]
-    tr_i[st.T_STEP, n] = step
-    tr_i[st.T_WAYPOINT, n] = ints[lane, st.K]
 
 
 @numba.njit(inline="always")
-def _act(
+def bin_sample(ints, lane, ctl, bins, bin_next, a):
+    """Append the bin of |T| = ``a`` (:func:`wpsim.kernel.stages.hist_bin`) to the lane's run's
+    bins in the store ``bins`` (chunks of BIN_CHUNK uint16, linked by ``bin_next``; a new chunk
+    from the free list ``ctl[CTL_BIN_FREE]``, which the caller keeps long enough)."""
+    fill = ints[lane, st.BIN_FILL]
+    tail = ints[lane, st.BIN_TAIL]
+    if fill == st.BIN_CHUNK:
+        c = ctl[st.CTL_BIN_FREE]
+        ctl[st.CTL_BIN_FREE] = bin_next[c]
+        ctl[st.CTL_BIN_N] -= 1
+        bin_next[c] = -1
+        if tail < 0:
+            ints[lane, st.BIN_HEAD] = c
+        else:
+            bin_next[tail] = c
+        ints[lane, st.BIN_TAIL] = c
+        tail = c
+        fill = 0
+    bins[tail, fill] = st.hist_bin(a)
+    ints[lane, st.BIN_FILL] = fill + 1
+
+
+@numba.njit(inline="always")
+def leg_sample(out_legs, r, g, step, a, cross, v, dw, v_r, saturated, safe):
+    """Add the lane's sample to row g of its run's per-leg sums (``out_legs[r]``, the
+    ``LG_*`` columns of :mod:`wpsim.kernel.stages`): |T| = ``a``, T, v, |ω − ω_prev| = ``dw``
+    (from the second sample on), and ``safe``, what :func:`wpsim.kernel.safety.step` returned
+    (the turn's maxima go to row ``turn``). The same values, added in the same order, as the
+    run's sums."""
+    d, stepped, d_prev, outside, moved, turn, where = safe
+    n = out_legs[r, g, st.LG_SAMPLES]
+    if n == 0.0:
+        out_legs[r, g, st.LG_FIRST] = step
+    out_legs[r, g, st.LG_SAMPLES] = n + 1.0
+    out_legs[r, g, st.LG_LAST] = step
+    out_legs[r, g, st.LG_ABS_T] += a
+    out_legs[r, g, st.LG_SQ_T] += cross * cross
+    out_legs[r, g, st.LG_MAX_T] = max(out_legs[r, g, st.LG_MAX_T], a)
+    out_legs[r, g, st.LG_ABS_DV] += abs(v - v_r)
+    if step > 0:
+        out_legs[r, g, st.LG_EFFORT] += dw
+    if saturated:
+        out_legs[r, g, st.LG_SAT] += 1.0
+    out_legs[r, g, st.LG_MAX_D] = max(out_legs[r, g, st.LG_MAX_D], d)
+    if stepped:
+        out_legs[r, g, st.LG_SUM_D] += d_prev
+        if outside:
+            out_legs[r, g, st.LG_OUT_N] += 1.0
+            out_legs[r, g, st.LG_OUT_D] += moved
+    if where > 0:
+        out_legs[r, turn, st.LG_CUT] = max(out_legs[r, turn, st.LG_CUT], d)
+    elif where < 0:
+        out_legs[r, turn, st.LG_OVER] = max(out_legs[r, turn, st.LG_OVER], d)
+
+
+@numba.njit(cache=True, nogil=True, _nrt=False)
+def act(
     fs,
     ints,
     dead,
@@ -315,15 +379,35 @@ def _act(
     tr_f,
     tr_i,
     errv,
-    tracing,
+    out_legs,
+    bins,
+    bin_next,
 ):
     """Phase B of lanes [0, m): the lanes finished after it, or −1 for a non-finite command
-    (lane in ``ctl[CTL_ERR_LANE]``, the command in ``errv``)."""
+    (lane in ``ctl[CTL_ERR_LANE]``, the command in ``errv``).
+
+    ``tr_f``, ``tr_i``, ``out_legs``, ``bins`` and ``bin_next`` are arrays for a logged
+    simulation (the trace rows, at ``ctl[CTL_TRACE_LEVEL]``, when the trace buffer has columns,
+    for the samples ``ctl[CTL_ROW_STEPS]`` and ``ctl[CTL_ROW_TICKS]`` select; the per-leg sums
+    and every sample's |T| bin when ``out_legs`` has rows) and None otherwise: numba compiles
+    one specialisation of each kind, and prunes the code of the arguments that are None before
+    compiling the other (so the unlogged phase B, what plain simulations run, is the shortest
+    loop body and costs no compile time for the logging)."""
     v_r = par[st.P_V_R]
     corridor = par[st.P_CORRIDOR]
     with_safety = par[st.P_SAFETY] != 0.0
     odo = rpar[st.R_ODO] != 0.0
     apar = actuation_parameters(par, rpar)
+    tracing = False
+    legs = False
+    if tr_f is not None:
+        tracing = tr_f.shape[1] > 0
+    if out_legs is not None:
+        legs = out_legs.shape[0] > 0
+    level = ctl[st.CTL_TRACE_LEVEL]
+    row_steps = ctl[st.CTL_ROW_STEPS]
+    row_ticks = ctl[st.CTL_ROW_TICKS]
+    tick = ctl[st.CTL_TICK]
     tr_n = ctl[st.CTL_TRACE_N]
     done_n = ctl[st.CTL_DONE_N]
     n_dead = 0
@@ -347,12 +431,42 @@ def _act(
         cross = fs[lane, st.CPHI] * (fs[lane, st.WY] - y) - fs[lane, st.SPHI] * (
             fs[lane, st.WX] - x
         )
+        dw = abs(w - fs[lane, st.W_PREV])  # (read by the per-leg sums only)
         st.accumulate(fs, lane, step, cross, v, w, v_r, saturated)
+        safe = (0.0, False, 0.0, False, 0.0, 0, 0)
         if with_safety:
-            safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
-        if tracing:
+            safe = safety.step(fs, ints, lane, xy, seg_cos, seg_sin, corridor)
+        if out_legs is not None and legs:
+            leg_sample(
+                out_legs, ints[lane, st.RUN], ints[lane, st.K] - 1, step, abs(cross), cross, v,
+                dw, v_r, saturated, safe,
+            )  # fmt: skip
+            bin_sample(ints, lane, ctl, bins, bin_next, abs(cross))
+        if (
+            tr_f is not None
+            and tracing
+            and (
+                (row_steps > 0 and step % row_steps == 0)
+                or (row_ticks > 0 and tick % row_ticks == 0)
+            )
+        ):
             trace_row(
-                tr_f, tr_i, tr_n, fs, ints, lane, step, v, w, wr_c, wl_c, wr_d, wl_d, cross, odo
+                tr_f,
+                tr_i,
+                tr_n,
+                fs,
+                ints,
+                lane,
+                step,
+                v,
+                w,
+                wr_c,
+                wl_c,
+                wr_d,
+                wl_d,
+                cross,
+                odo,
+                level,
             )
             tr_n += 1
         # end of run: arrived (the robot believes it has), or the step limit
@@ -369,58 +483,6 @@ def _act(
     ctl[st.CTL_TRACE_N] = tr_n
     ctl[st.CTL_DONE_N] = done_n
     return n_dead
-
-
-@numba.njit(cache=True, nogil=True, _nrt=False)
-def act_plain(
-    fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, tr_f, tr_i, errv
-):
-    """Phase B without a trace (its code compiled out)."""
-    return _act(
-        fs,
-        ints,
-        dead,
-        ctl,
-        m,
-        xy,
-        seg_cos,
-        seg_sin,
-        par,
-        rpar,
-        out_f,
-        out_i,
-        done,
-        tr_f,
-        tr_i,
-        errv,
-        False,
-    )
-
-
-@numba.njit(cache=True, nogil=True, _nrt=False)
-def act_traced(
-    fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, tr_f, tr_i, errv
-):
-    """Phase B, writing a trace row per running lane."""
-    return _act(
-        fs,
-        ints,
-        dead,
-        ctl,
-        m,
-        xy,
-        seg_cos,
-        seg_sin,
-        par,
-        rpar,
-        out_f,
-        out_i,
-        done,
-        tr_f,
-        tr_i,
-        errv,
-        True,
-    )
 
 
 @numba.njit(inline="always")
@@ -500,13 +562,15 @@ def advance(fs, ints, dead, m, par, rpar, keys):
 
 
 @numba.njit(nogil=True, _nrt=False)
-def _start(fs, ints, mem, glane, dead, lane, r, queue_args, gains, geometry, keys, rpar):
-    """Start run ``r`` in ``lane``: its start pose (targeting waypoint 1), sums, controller memory
-    and gains, and a realistic robot's state (:func:`wpsim.kernel.stages.init_real`). Once per
-    run, so not inlined (its two call sites would each copy it)."""
+def _start(fs, ints, mem, glane, dead, lane, r, tick, queue_args, gains, geometry, keys, rpar):
+    """Start run ``r`` in ``lane`` at tick ``tick`` (its step 0): its start pose (targeting
+    waypoint 1), sums, controller memory and gains, and a realistic robot's state
+    (:func:`wpsim.kernel.stages.init_real`). Once per run, so not inlined (its two call sites
+    would each copy it)."""
     prow, x0, y0, th0, c0, s0, nlim = queue_args
     xy, seg_cos, seg_sin, count = geometry
     st.init_lane(fs, ints, lane, r, prow, x0, y0, th0, c0, s0, nlim, xy, seg_cos, seg_sin, count)
+    ints[lane, st.START_TICK] = tick
     if REAL:
         st.init_real(fs, ints, lane, keys[r], rpar, rpar[st.R_NOISE] != 0.0)
     for j in range(mem.shape[1]):
@@ -523,6 +587,7 @@ def refill(fs, ints, mem, glane, dead, ctl, queue, queue_args, gains, geometry, 
     m = ctl[st.CTL_M]
     q_next = ctl[st.CTL_Q_NEXT]
     q_end = ctl[st.CTL_Q_END]
+    tick = ctl[st.CTL_TICK]
     n_dead = 0
     for lane in range(m):
         if not dead[lane]:
@@ -531,13 +596,15 @@ def refill(fs, ints, mem, glane, dead, ctl, queue, queue_args, gains, geometry, 
             n_dead += 1
             continue
         _start(
-            fs, ints, mem, glane, dead, lane, queue[q_next], queue_args, gains, geometry, keys, rpar
-        )
+            fs, ints, mem, glane, dead, lane, queue[q_next], tick, queue_args, gains, geometry,
+            keys, rpar,
+        )  # fmt: skip
         q_next += 1
     while m < fs.shape[0] and q_next < q_end:
         _start(
-            fs, ints, mem, glane, dead, m, queue[q_next], queue_args, gains, geometry, keys, rpar
-        )
+            fs, ints, mem, glane, dead, m, queue[q_next], tick, queue_args, gains, geometry,
+            keys, rpar,
+        )  # fmt: skip
         q_next += 1
         m += 1
     ctl[st.CTL_M] = m
@@ -571,8 +638,10 @@ def _compact(fs, ints, mem, glane, dead, ctl):
 def end_of_tick(
     fs, ints, mem, glane, dead, ctl, n_dead, queue, queue_args, gains, geometry, keys, rpar
 ):
-    """After a tick with ``n_dead`` finished lanes: refill them from the queue; with nothing
-    left to start, the finished lanes leave once they are 1/16 of the batch."""
+    """After a tick with ``n_dead`` finished lanes: the clock moves on to the next tick, the
+    finished lanes take the next runs of the queue (starting at it); with nothing left to
+    start, the finished lanes leave once they are 1/16 of the batch."""
+    ctl[st.CTL_TICK] += 1
     if n_dead:
         n_dead = refill(
             fs, ints, mem, glane, dead, ctl, queue, queue_args, gains, geometry, keys, rpar
@@ -645,55 +714,30 @@ def after(
     tr_f,
     tr_i,
     errv,
+    out_legs,
+    bins,
+    bin_next,
 ):
     """Phases B and C of lanes [0, m) with the batched controller's commands (v_cmd, w_cmd) of
     the lanes at a control update, then refill and compaction. Returns ``ST_ERROR`` for a
     non-finite command (lane in ``ctl[CTL_ERR_LANE]``), else ``ST_IDLE``. The caller makes room
-    in the trace buffer and the buffer of completed runs for m rows first."""
+    in the trace buffer, the buffer of completed runs and the bin store for m rows first."""
     m = ctl[st.CTL_M]
     for lane in range(m):
         if ti[R_DUE, lane]:
             fs[lane, st.U_V] = v_cmd[lane]
             fs[lane, st.U_W] = w_cmd[lane]
     xy, seg_cos, seg_sin, _count = geometry
-    if tr_f.shape[1] > 0:
-        n_dead = act_traced(
-            fs,
-            ints,
-            dead,
-            ctl,
-            m,
-            xy,
-            seg_cos,
-            seg_sin,
-            par,
-            rpar,
-            out_f,
-            out_i,
-            done,
-            tr_f,
-            tr_i,
-            errv,
-        )
+    if tr_f.shape[1] > 0 or out_legs.shape[0] > 0:  # logged
+        n_dead = act(
+            fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, tr_f,
+            tr_i, errv, out_legs, bins, bin_next,
+        )  # fmt: skip
     else:
-        n_dead = act_plain(
-            fs,
-            ints,
-            dead,
-            ctl,
-            m,
-            xy,
-            seg_cos,
-            seg_sin,
-            par,
-            rpar,
-            out_f,
-            out_i,
-            done,
-            tr_f,
-            tr_i,
-            errv,
-        )
+        n_dead = act(
+            fs, ints, dead, ctl, m, xy, seg_cos, seg_sin, par, rpar, out_f, out_i, done, None,
+            None, errv, None, None, None,
+        )  # fmt: skip
     if n_dead < 0:
         return st.ST_ERROR
     advance(fs, ints, dead, m, par, rpar, keys)

@@ -1,8 +1,19 @@
-"""A sweep's batches, cut from the sweep file alone: :func:`plan` groups the runs of
-:meth:`~wpsim.sweep.SweepConfig.runs` by what one :func:`wpsim.sim.simulate` call shares
-(controller, time step, tolerance, robot model) and cuts each group into batches of about
-:data:`TASK_SECONDS` of work by the cost model below, so that batch ``b`` (its runs, and the
-``batch`` and ``lane`` of each in the log) is the same in-process and on any cluster."""
+"""A sweep's runs and batches, cut from the sweep file alone.
+
+A sweep is a product of axes: robot models × paths (scenarios, seeds of random polylines, leg
+lengths, CSV files) × controllers × (the controller's gain sets × time steps × tolerances ×
+start-heading offsets). Run ids number that product in this order (:meth:`SweepPlan.runs`
+lists it). The runs that one :func:`wpsim.sim.simulate` call shares (a robot model, a
+controller, a time step and a tolerance) form a :class:`Group`, and each group is cut into
+batches of about :data:`TASK_SECONDS` of work by the cost model below (:func:`task_size`), so
+that batch ``b`` (its runs, and the ``batch`` and ``lane`` of each in the log) is the same
+in-process and on any cluster.
+
+:class:`Plan` is that cut, lazily: a batch is a :class:`Shard`, a range of indices into its
+group's runs, found by arithmetic on the axes' sizes; nothing is listed or drawn until a shard
+is expanded (:mod:`wpsim.sweep.batch`), so planning 10^8 runs takes microseconds and memory
+that grows with the groups, and a cluster's client sends ranges, each worker expanding its own.
+:func:`plan` lists the same batches run by run (for tests and small sweeps)."""
 
 from __future__ import annotations
 
@@ -10,7 +21,8 @@ import itertools
 import math
 import os
 import re
-from collections.abc import Sequence
+import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,9 +41,14 @@ __all__ = [
     "TASK_SECONDS",
     "TRACE_S_PER_STEP",
     "TURN",
+    "Group",
+    "PathSegment",
+    "Plan",
     "RunSpec",
+    "Shard",
     "SweepPlan",
     "batches",
+    "describe_plan",
     "in_process_seconds",
     "plan",
     "seconds_per_step",
@@ -41,6 +58,131 @@ __all__ = [
 
 #: A scenario of one turn: ``turn-<deg>``.
 TURN = re.compile(r"^turn-(\d+(?:\.\d+)?)$")
+
+
+@dataclass(frozen=True, slots=True)
+class PathSegment:
+    """A stretch of a sweep's path axis (:meth:`SweepPlan.path_segments`): paths ``start`` …
+    ``start + count − 1``, either polylines given in full (``fixed``: (scenario, polyline)
+    each) or random polylines (scenario ``random``), one per seed of ``seeds``."""
+
+    start: int
+    count: int
+    fixed: tuple[tuple[str, Polyline], ...] = ()
+    seeds: range | tuple[int, ...] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Group:
+    """The runs of one kind of :func:`wpsim.sim.simulate` call: robot model ``model``,
+    controller ``controller``, time step ``dt`` and tolerance ``tolerance`` (indices into the
+    sweep's axes), over every path × the controller's gain sets × start-heading offsets
+    (``size`` runs, in run-id order); cut into ``batches`` shards, the first of which is shard
+    ``first``."""
+
+    model: int
+    controller: int
+    dt: int
+    tolerance: int
+    size: int
+    batches: int
+    first: int
+
+
+@dataclass(frozen=True, slots=True)
+class Shard:
+    """Batch ``index`` of a sweep: the runs ``lo`` … ``hi − 1`` of group ``group`` (one
+    simulate call; on a cluster one task and one shard file)."""
+
+    index: int
+    group: int
+    lo: int
+    hi: int
+
+    @property
+    def runs(self) -> int:
+        return self.hi - self.lo
+
+
+class Plan:
+    """A sweep's batches, lazily (module docstring): the axes' sizes, its groups
+    (:class:`Group`) and arithmetic to find any :class:`Shard` and its run ids. Memory grows
+    with the groups (robot models × controllers × time steps × tolerances), never with the
+    runs.
+
+    Attributes:
+        task_size: runs per batch at most (:func:`task_size`).
+        groups: every group, in batch order.
+        n_runs, n_shards: the sweep's runs and batches.
+    """
+
+    def __init__(self, config: SweepPlan) -> None:
+        self.config = config
+        self.n_paths = config.n_paths
+        self.sets = tuple(len(config.gain_sets(c)) for c in config.controllers)
+        self.n_dts = len(config.dts)
+        self.n_tolerances = len(config.tolerances)
+        self.n_offsets = len(config.heading_offsets)
+        repeats = self.n_dts * self.n_tolerances * self.n_offsets
+        #: runs of each controller per (robot model, path), and where they start among them
+        self.per_controller = tuple(g * repeats for g in self.sets)
+        self.per_path = sum(self.per_controller)
+        self.controller_offset = tuple(
+            int(v) for v in np.concatenate([[0], np.cumsum(self.per_controller)[:-1]])
+        )
+        self.task_size = task_size(config)
+        #: the path axis (random polylines are drawn only when a shard is expanded)
+        self.segments = config.path_segments()
+        groups = []
+        first = 0
+        for m in range(len(config.robot_models)):
+            for c in range(len(config.controllers)):
+                size = self.n_paths * self.sets[c] * self.n_offsets
+                for d in range(self.n_dts):
+                    for t in range(self.n_tolerances):
+                        k = batches_of(size, self.task_size)
+                        groups.append(Group(m, c, d, t, size, k, first))
+                        first += k
+        self.groups = tuple(groups)
+        self.n_shards = first
+        self.n_runs = self.n_paths * self.per_path * len(config.robot_models)
+        self._firsts = np.array([g.first for g in self.groups], np.int64)
+
+    def shard(self, index: int) -> Shard:
+        """Batch ``index`` (0 … n_shards − 1): its group and range, cut as
+        :func:`wpsim.distributed.split` cuts a group (sizes differing by at most one)."""
+        if not 0 <= index < self.n_shards:
+            raise IndexError(f"shard {index} of a sweep of {self.n_shards}")
+        g = int(np.searchsorted(self._firsts, index, side="right")) - 1
+        group = self.groups[g]
+        i, k, n = index - group.first, group.batches, group.size
+        return Shard(index, g, round(i * n / k), round((i + 1) * n / k))
+
+    def shards(self, start: int = 0, stop: int | None = None) -> Iterator[Shard]:
+        """Batches ``start`` … ``stop − 1`` (default all), in order."""
+        stop = self.n_shards if stop is None else stop
+        for b in range(start, stop):
+            yield self.shard(b)
+
+    def run_ids(self, shard: Shard) -> np.ndarray:
+        """(R,) int64 the run ids of a shard's runs (:meth:`SweepPlan.runs`' numbering), in
+        order; :meth:`indices` gives each one's path, gain set and start-heading offset."""
+        path, gain_set, offset = self.indices(shard)
+        group = self.groups[shard.group]
+        inner = (
+            (gain_set * self.n_dts + group.dt) * self.n_tolerances + group.tolerance
+        ) * self.n_offsets + offset
+        return (group.model * self.n_paths + path) * self.per_path + (
+            self.controller_offset[group.controller] + inner
+        )
+
+    def indices(self, shard: Shard) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(path, gain set, start-heading offset) of each of a shard's runs, (R,) int64 each:
+        indices into the path axis, the controller's gain sets and the offsets."""
+        group = self.groups[shard.group]
+        j = np.arange(shard.lo, shard.hi, dtype=np.int64)
+        per_path = self.sets[group.controller] * self.n_offsets
+        return j // per_path, (j % per_path) // self.n_offsets, j % self.n_offsets
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,6 +262,43 @@ class SweepPlan:
                     p = Polyline(p.waypoints, name=f"{p.name}-leg{leg:g}")
                 out.append((f"turn-{deg:g}", p, None))
         return out
+
+    def path_segments(self) -> tuple[PathSegment, ...]:
+        """The path axis in stretches (:class:`PathSegment`): the paths of
+        :meth:`polylines`, in order, without drawing any random polyline or listing a seed."""
+        out: list[PathSegment] = []
+        fixed: list[tuple[str, Polyline]] = []
+        start = 0
+
+        def flush() -> None:
+            nonlocal start, fixed
+            if fixed:
+                out.append(PathSegment(start, len(fixed), fixed=tuple(fixed)))
+                start += len(fixed)
+                fixed = []
+
+        for s in self.scenarios:
+            if s == "paper":
+                fixed += [(sc, p) for sc, p, _ in self._turns(defaults.PAPER_TURNS_DEG)]
+                fixed.append(("complex", paths.complex_trajectory()))
+            elif s == "complex":
+                fixed.append(("complex", paths.complex_trajectory()))
+            elif s == "random":
+                flush()
+                out.append(PathSegment(start, len(self.seeds), seeds=self.seeds))
+                start += len(self.seeds)
+            else:
+                fixed += [(sc, p) for sc, p, _ in self._turns([turn_deg(s, math.nan)])]
+        for file in self.waypoints:
+            stem = os.path.splitext(os.path.basename(file))[0]
+            p = paths.read_waypoints_csv(file)
+            fixed.append((stem, Polyline(p.waypoints, name=stem)))
+        flush()
+        return tuple(out)
+
+    def plan_lazily(self) -> Plan:
+        """The sweep's batches as a lazy :class:`Plan`."""
+        return Plan(self)
 
     def polylines(self) -> list[tuple[str, Polyline, int | None]]:
         """(scenario, polyline, seed) of every path of the sweep, in order."""
@@ -319,6 +498,24 @@ def task_size(config: SweepPlan) -> int:
     return max(1, min(config.batch_size, int(TASK_SECONDS / per_run)))
 
 
+#: A group of at least 2 × MIN_BATCH_RUNS runs is cut into at least MIN_BATCHES batches, so
+#: that a sweep of one group (one controller, time step and tolerance) still simulates on two
+#: cores at once in this process (one batch per core, :func:`wpsim.sweep.run.batches_at_once`);
+#: 1 024 runs fill 256 lanes four times over, so a batch's tail, when its lanes empty, stays
+#: short.
+MIN_BATCHES = 2
+MIN_BATCH_RUNS = 1024
+
+
+def batches_of(size: int, per_batch: int) -> int:
+    """The batches a group of ``size`` runs is cut into: the fewest of at most ``per_batch``
+    runs (:func:`task_size`), and at least :data:`MIN_BATCHES` for a large enough group."""
+    k = -(-size // per_batch)
+    if size >= MIN_BATCHES * MIN_BATCH_RUNS:
+        k = max(k, MIN_BATCHES)
+    return k
+
+
 def plan(config: SweepPlan, runs: Sequence[RunSpec] | None = None) -> list[list[RunSpec]]:
     """The batches of the sweep, in order: the runs grouped as :func:`batches` groups them, each
     group cut into the fewest batches of at most :func:`task_size` runs, of sizes differing by
@@ -327,7 +524,7 @@ def plan(config: SweepPlan, runs: Sequence[RunSpec] | None = None) -> list[list[
     size = task_size(config)
     out = []
     for group in batches(config.runs() if runs is None else runs, 2**62):
-        k = -(-len(group) // size)
+        k = batches_of(len(group), size)
         out += [group[s] for s in distributed.split(len(group), k)]
     return out
 
@@ -336,3 +533,60 @@ def in_process_seconds(config: SweepPlan) -> float:
     """The cost model's estimate of the sweep's wall time in this process, s: its robot-step
     bound times :func:`seconds_per_step` (one kernel thread, :data:`SIM_THREADS`)."""
     return config.cost().robot_steps * seconds_per_step(config)
+
+
+def describe_plan(
+    config: SweepPlan, workers: int | None = None, shown: int = 4
+) -> tuple[Plan, list[str]]:
+    """The lazy plan of a sweep and what ``wpsim sweep --plan`` prints of it: the shards, the
+    runs, the robot-step bound, the estimated time (the cost model of :func:`seconds_per_step`
+    on one core; on ``workers`` workers that divided, plus each task's
+    :data:`wpsim.distributed.TASK_OVERHEAD_S`) and the log's bytes (:meth:`SweepConfig.cost`),
+    the first and last ``shown`` shards, and the client's planning time. Nothing is listed or
+    drawn: the time and memory grow with the groups, not the runs."""
+    t0 = time.perf_counter()
+    lazy = Plan(config)
+    cost = config.cost()
+    seconds = in_process_seconds(config)
+    planned = time.perf_counter() - t0
+    n = workers if workers is not None else distributed.cores()
+    wall = seconds / n + lazy.n_shards * distributed.TASK_OVERHEAD_S / n
+    lines = [
+        f"sweep {config.name}: {lazy.n_runs:,} runs in {lazy.n_shards:,} shards "
+        f"({len(lazy.groups)} group(s) of one simulate call each; at most {lazy.task_size:,} "
+        "runs per shard)",
+        f"robot-steps: up to {cost.robot_steps:.4g} (each run's time limit)",
+        f"estimated time: ~{_duration(seconds)} of one core; ~{_duration(wall)} on {n} "
+        f"worker(s) ({distributed.TASK_OVERHEAD_S * 1e3:g} ms per task)",
+        f"estimated log: up to {budget.format_bytes(cost.log_bytes)} "
+        f"({cost.log_bytes / max(cost.robot_steps, 1):.3g} bytes per robot-step)",
+    ]
+    excess = [] if config.allow_large else cost.excess()
+    if excess:
+        lines.append("refused without --allow-large: " + "; ".join(excess))
+
+    def row(s: Shard) -> str:
+        g = lazy.groups[s.group]
+        return (
+            f"  shard {s.index}: {config.controllers[g.controller]}, "
+            f"dt {config.dts[g.dt]:g} s, tolerance {config.tolerances[g.tolerance]:g} mm, "
+            f"{config.robot_models[g.model]}: runs {s.lo:,}-{s.hi - 1:,} of its group "
+            f"({s.runs:,})"
+        )
+
+    if lazy.n_shards <= 2 * shown:
+        lines += [row(s) for s in lazy.shards()]
+    else:
+        lines += [row(s) for s in lazy.shards(0, shown)]
+        lines.append(f"  … {lazy.n_shards - 2 * shown:,} more shards …")
+        lines += [row(s) for s in lazy.shards(lazy.n_shards - shown)]
+    lines.append(f"planned in {planned * 1e3:.1f} ms; nothing simulated (--plan)")
+    return lazy, lines
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.3g} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.3g} min"
+    return f"{seconds / 3600:.3g} h"
