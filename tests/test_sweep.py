@@ -307,7 +307,8 @@ def test_progress_bar() -> None:
 
 
 def test_keys_are_the_flags(tmp_path: Path) -> None:
-    """Every flag of wpsim sweep but --force and --progress is a key, and nothing else is."""
+    """Every flag of wpsim sweep but --force, --plan and --progress is a key, and nothing else
+    is."""
     import argparse
     import dataclasses
 
@@ -316,7 +317,7 @@ def test_keys_are_the_flags(tmp_path: Path) -> None:
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)
-    dests = set(vars(parser.parse_args([]))) - {"config", "force", "progress"}
+    dests = set(vars(parser.parse_args([]))) - {"config", "force", "plan", "progress"}
     assert dests == {f.name for f in dataclasses.fields(SweepKeys)}
     assert set(SweepKeys.keys()) == {d.replace("_", "-") for d in dests}
     for key in ("help", "no-trace", "force"):
