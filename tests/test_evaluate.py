@@ -226,18 +226,19 @@ def test_a_tuning_that_fails_gets_a_card(results: Path, tmp_path: Path) -> None:
 
 
 def test_batched_eq8_scores_as_the_builtin_new(alone: Scorecard) -> None:
-    """examples/my_batched.py is eq. 8 in numpy: under the ideal robot (no noise) its every
-    run equals the built-in new's on the same polyline, bit for bit, so the card pairs and
-    ranks them as one."""
-    runs = alone.runs.filter((pl.col("robot_model") == "ideal") & (pl.col("gain_set") == "default"))
+    """examples/my_batched.py is eq. 8 in numpy: under either robot model (the suite's common
+    noise: the same noise for every controller on a path) its every run equals the built-in
+    new's on the same polyline, bit for bit, so the card pairs and ranks them as one."""
+    runs = alone.runs.filter(pl.col("gain_set") == "default")
     cols = ["mean_cross_track", "distance_cross_track", "omega_saturation", "max_overshoot"]
-    a = runs.filter(pl.col("controller") == "new_batched").sort("path", "start_heading")
-    b = runs.filter(pl.col("controller") == "new").sort("path", "start_heading")
-    assert a.height == b.height == load_suite(TINY).runs_per_controller() // 2
-    assert a.select(cols).equals(b.select(cols))
-    r = alone.rankings.filter(pl.col("robot_model") == "ideal")
-    mine = r.filter(pl.col("controller") == "new_batched").sort("metric")
-    new = r.filter(pl.col("controller") == "new").sort("metric")
+    key = ["robot_model", "path", "start_heading"]
+    a = runs.filter(pl.col("controller") == "new_batched").sort(key)
+    b = runs.filter(pl.col("controller") == "new").sort(key)
+    assert a.height == b.height == load_suite(TINY).runs_per_controller()
+    assert a.select(key + cols).equals(b.select(key + cols))
+    r = alone.rankings
+    mine = r.filter(pl.col("controller") == "new_batched").sort("robot_model", "metric")
+    new = r.filter(pl.col("controller") == "new").sort("robot_model", "metric")
     assert mine["rank"].to_list() == new["rank"].to_list()
 
 

@@ -548,3 +548,31 @@ def test_a_description_is_recorded_in_the_log(tmp_path: Path) -> None:
     plain = load_config(str(SWEEPS / "paper.toml"))
     assert plain.description == ""
     assert "description" not in provenance(plain)["config_toml"]
+
+
+@pytest.mark.parametrize("common", [True, False])
+def test_common_noise_pairs_the_controllers(tmp_path: Path, common: bool) -> None:
+    """The sweep key ``common-noise``: under the realistic robot, eq. 8 compiled (``new``) and
+    in numpy (``examples/my_batched.py``, the same numbers bit for bit under the same noise)
+    give equal runs on every path with common random numbers, and not without them (each run
+    then draws the noise of its own id)."""
+    from wpsim.sweep import run_sweep
+
+    config = SweepConfig(
+        scenarios=("random",),
+        seeds=range(3),
+        controllers=("new", "examples.my_batched:CrossTrack"),
+        robot_models=("realistic",),
+        heading_offsets=(0.0, 1e-9),
+        common_noise=common,
+        trace=False,
+        pose_rate=0.0,
+    )
+    out = tmp_path / "crn.mcap"
+    run_sweep(config, out)
+    runs = open_log(out).runs
+    cols = ["path", "start_heading", "mean_cross_track", "mean_velocity_error", "steps"]
+    a = runs.filter(runs["controller"] == "new").sort("path", "start_heading").select(cols)
+    b = runs.filter(runs["controller"] == "new_batched").sort("path", "start_heading").select(cols)
+    assert a.height == b.height == 6
+    assert a.equals(b) is common

@@ -63,6 +63,18 @@ CONFIGS = {
         batch_size=7,
         robot_models=("ideal", "realistic"),
     ),
+    "common-noise": SweepConfig(
+        scenarios=("random", "turn-60"),
+        seeds=(5, 9),
+        controllers=("new", "standard"),
+        gains=(("new", ((1.51, 45.84), (1.0, 2.0))),),
+        dts=(0.01, 0.02),
+        tolerances=(10.0, 5.0),
+        heading_offsets=(0.0, 0.1),
+        batch_size=5,
+        robot_models=("realistic", "ideal"),
+        common_noise=True,
+    ),
     "random-sharp": SweepConfig.from_toml("data/sweeps/random-sharp.toml"),
     "sensitivity": SweepConfig.from_toml("data/sweeps/table3-sensitivity.toml"),
 }
@@ -79,6 +91,7 @@ def test_lazy_plan_equals_the_listed_plan(name: str) -> None:
     for b, runs in enumerate(listed):
         batch = expand(cfg, lazy, lazy.shard(b))
         assert batch.run.tolist() == [r.run for r in runs]
+        assert batch.noise.tolist() == [r.noise_id for r in runs]
         assert batch.gain_set.tolist() == [r.gain_set for r in runs]
         assert np.array_equal(batch.gains, np.array([r.gains for r in runs]))
         assert batch.offset.tolist() == [r.heading_offset for r in runs]

@@ -244,7 +244,7 @@ def _alone(config: SweepConfig, ctrl: Controller, r: RunSpec) -> str | None:
             settings=config.settings(r.dt, r.tolerance),
             start=start,
             robot_model=r.robot_model,
-            noise_ids=[r.run],
+            noise_ids=[r.noise_id],
         )
     except Exception as exc:  # user code: whatever it raises is the reason
         return _describe(exc).replace(" for robot 0 at step", " at step")  # robot 0: alone

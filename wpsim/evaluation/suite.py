@@ -70,7 +70,7 @@ SUITES_DIR = os.path.join("data", "suites")
 FORMAT = "wpsim-suite-1"
 #: The digest of each published suite version (``data/suites/<version>.toml``).
 PUBLISHED: dict[str, str] = {
-    "v1": "a08ba3fd218d48fbca2b86c7f55a0f6216108d3419239eb0f44af624fdd22211",
+    "v1": "2aacdf40e61d66c4eb47c8e55fc1566f37b221c2ed0e9caaef3039429537201a",
 }
 
 #: The keys of a sweep file a suite's top level may hold: the settings of every run.
@@ -84,6 +84,7 @@ SETTING_KEYS: tuple[str, ...] = (
     "t-max",
     "integrator",
     "noise-seed",
+    "common-noise",
     "trace",
     "pose-rate",
 )
@@ -321,6 +322,7 @@ class Suite:
             "robot_models": {m.label: _plain(m.to_dict()) for m in paper.models()},
             "settings": _plain(dataclasses.asdict(paper.settings(paper.dts[0]))),
             "trace": paper.trace,
+            "common_noise": paper.common_noise,
             "paper": {
                 "heading_offsets": list(paper.heading_offsets),
                 "paths": [_path(p, seed) for _, p, seed in paper.polylines()],

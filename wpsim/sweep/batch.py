@@ -158,7 +158,8 @@ class Batch:
 
     Attributes:
         shard: the batch's place in the sweep.
-        run: (N,) run ids.
+        run: (N,) run ids; noise: (N,) the ids that key their noise
+            (:meth:`wpsim.sweep.plan.Plan.noise_ids`).
         controller: the controller's name; dt (s), tolerance (mm), model: the group's.
         paths: the batch's polylines; path: (N,) each run's row in them.
         gains: (N, K) gains; gain_set: (N,) their labels (``default``, ``tuned``, ``custom``…).
@@ -168,6 +169,7 @@ class Batch:
 
     shard: Shard
     run: I64
+    noise: I64
     controller: str
     dt: float
     tolerance: float
@@ -246,6 +248,7 @@ def expand(config: SweepPlan, plan: Plan, shard: Shard) -> Batch:
     return Batch(
         shard=shard,
         run=plan.run_ids(shard),
+        noise=plan.noise_ids(shard),
         controller=name,
         dt=dt,
         tolerance=tolerance,

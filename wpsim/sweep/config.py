@@ -95,7 +95,8 @@ class SweepConfig(SweepPlan):
     - ``robot_models`` repeat every run under each model (outermost: the ideal runs keep the
       ids of the sweep without the axis); ``realism`` holds (parameter, value) overrides of
       every model but ideal; each run's noise is keyed by ``noise_seed`` and its id, so it
-      does not depend on the batch size.
+      does not depend on the batch size (with ``common_noise``, by its noise id instead: the
+      same for every controller and gain set on one path, heading, dt and tolerance).
     - ``out``, ``workers`` and ``scheduler`` say where the work goes, not what it is: the
       log's recorded configuration leaves them out.
     """
@@ -276,6 +277,16 @@ class SweepConfig(SweepPlan):
         "seed of the robot models' noise (with each run's id; default 0)",
         parse=lambda v: configfile.whole(v, 0),
         metavar="N",
+        group=SETTINGS,
+        record="changed",
+    )
+    common_noise: bool = option(
+        False,
+        "common random numbers: every controller and gain set on the same path, start heading, "
+        "dt and tolerance draws the same noise under a robot model, so that differences "
+        "between controllers are paired (default: each run's own noise, keyed by its id)",
+        parse=configfile.boolean,
+        action="store_true",
         group=SETTINGS,
         record="changed",
     )

@@ -104,6 +104,15 @@ class Shard:
         return self.hi - self.lo
 
 
+def common_noise_id(path, dt, tolerance, offset, sizes: tuple[int, int, int]):
+    """The noise id of a run under ``common_noise``: its index among (path, dt, tolerance,
+    start-heading offset), ``sizes`` = (dts, tolerances, offsets); ints or int64 arrays. The
+    robot model is left out, so the same sweep split by model (as ``wpsim evaluate`` runs a
+    controller) draws the same noise."""
+    n_dts, n_tolerances, n_offsets = sizes
+    return ((path * n_dts + dt) * n_tolerances + tolerance) * n_offsets + offset
+
+
 class Plan:
     """A sweep's batches, lazily (module docstring): the axes' sizes, its groups
     (:class:`Group`) and arithmetic to find any :class:`Shard` and its run ids. Memory grows
@@ -176,6 +185,17 @@ class Plan:
             self.controller_offset[group.controller] + inner
         )
 
+    def noise_ids(self, shard: Shard) -> np.ndarray:
+        """(R,) int64 the ids that key the noise of a shard's runs: their run ids, or with the
+        sweep's ``common_noise`` the index of (path, dt, tolerance, start-heading offset), the
+        same for every controller, gain set and robot model (:attr:`RunSpec.noise`)."""
+        if not self.config.common_noise:
+            return self.run_ids(shard)
+        path, _, offset = self.indices(shard)
+        group = self.groups[shard.group]
+        sizes = (self.n_dts, self.n_tolerances, self.n_offsets)
+        return common_noise_id(path, group.dt, group.tolerance, offset, sizes)
+
     def indices(self, shard: Shard) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(path, gain set, start-heading offset) of each of a shard's runs, (R,) int64 each:
         indices into the path axis, the controller's gain sets and the offsets."""
@@ -203,7 +223,9 @@ class RunSpec:
             defaults), ``tuned`` (point A of a tuning summary, the sweep's ``tuned``) or
             ``custom`` (listed in the sweep's ``gains``; ``custom 1``, ``custom 2``, … when a
             controller has several). Tables group runs by controller and gain set.
-        robot_model: the robot model (:mod:`wpsim.realism`); its noise is keyed by ``run``.
+        robot_model: the robot model (:mod:`wpsim.realism`); its noise is keyed by ``noise``.
+        noise: the id that keys its noise: ``run``, or with the sweep's ``common_noise`` the
+            same for every controller and gain set (:func:`common_noise_id`); -1: ``run``.
     """
 
     run: int
@@ -217,6 +239,12 @@ class RunSpec:
     gain_set: str = "default"
     tolerance: float = defaults.TOLERANCE
     robot_model: Realism = IDEAL
+    noise: int = -1
+
+    @property
+    def noise_id(self) -> int:
+        """The id that keys this run's noise (:attr:`noise`, else :attr:`run`)."""
+        return self.run if self.noise < 0 else self.noise
 
 
 class SweepPlan:
@@ -341,12 +369,18 @@ class SweepPlan:
         """Every run: for each robot model, path, controller, gain set, dt, tolerance and
         heading offset, in order."""
         out: list[RunSpec] = []
-        axes = itertools.product(self.models(), self.polylines(), self.controllers)
-        for model, (scenario, poly, seed), ctrl in axes:
+        sizes = (len(self.dts), len(self.tolerances), len(self.heading_offsets))
+        axes = itertools.product(self.models(), enumerate(self.polylines()), self.controllers)
+        for model, (p, (scenario, poly, seed)), ctrl in axes:
             repeats = (self.gain_sets(ctrl), self.dts, self.tolerances, self.heading_offsets)
-            for (label, g), dt, tol, off in itertools.product(*repeats):
+            for (label, g), (d, dt), (t, tol), (o, off) in itertools.product(
+                repeats[0], *(enumerate(r) for r in repeats[1:])
+            ):
+                noise = common_noise_id(p, d, t, o, sizes) if self.common_noise else -1
                 out.append(
-                    RunSpec(len(out), scenario, poly, ctrl, g, seed, dt, off, label, tol, model)
+                    RunSpec(
+                        len(out), scenario, poly, ctrl, g, seed, dt, off, label, tol, model, noise
+                    )
                 )
         return out
 

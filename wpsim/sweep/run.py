@@ -151,7 +151,7 @@ def _simulate(
         on_complete=feed.complete,
         legs=feed.legs if KERNEL_LEGS else False,
         robot_model=batch.model,
-        noise_ids=batch.run,  # a run's noise is its own, whatever its batch
+        noise_ids=batch.noise,  # a run's noise is its own (or common), whatever its batch
     )
     log.end_batch(sink, result.run, dt=batch.dt, wait=wait)
     return result.run
