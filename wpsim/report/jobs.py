@@ -83,8 +83,8 @@ BUILT_IN: dict[str, str] = {
         "--heading-offsets 0.0,1e-12,-1e-12,1e-11,-1e-11,1e-10,-1e-10,1e-09,-1e-09"
     ),
     "random sweep": (
-        "wpsim sweep --out data/runs/random-sharp.mcap --name random-sharp --scenarios "
-        "random --controllers standard,new,switching,pure_pursuit,rpp,stanley --gains "
+        "wpsim sweep --out data/runs/random-sharp.mcap --name random-sharp --trace none "
+        "--scenarios random --controllers standard,new,switching,pure_pursuit,rpp,stanley --gains "
         "standard=0.03,7.13,7.02 --gains new=1.51,45.84 --tuned "
         "data/runs/peers/tune-standard-smpso-seed0.json,"
         "data/runs/peers/tune-new-smpso-seed0.json,"
