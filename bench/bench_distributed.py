@@ -108,7 +108,13 @@ def _warm(client: Any) -> None:
 
 @pytest.fixture(scope="module")
 def timed(request: pytest.FixtureRequest) -> bool:
-    return not request.config.getoption("benchmark_disable", default=False)
+    """Whether benchmarks are timed: as pytest-benchmark decides it, --benchmark-enable
+    overriding the --benchmark-disable of pyproject.toml's addopts (what bench.track run
+    passes)."""
+    get = request.config.getoption
+    return not (
+        get("benchmark_disable", default=False) and not get("benchmark_enable", default=False)
+    )
 
 
 @pytest.fixture(scope="module")
