@@ -394,12 +394,105 @@ def simulate(
         FloatingPointError: the control law returned a non-finite command for a running robot
             (naming the robot and the step).
     """
-    settings = SimSettings() if settings is None else settings
-    if not isinstance(settings, SimSettings):
-        raise TypeError(f"settings must be a SimSettings, got {type(settings).__name__}")
-    from wpsim.controllers import check
+    settings = _checked_settings(settings, controller)
+    batch, path_names, n, rows = _batch_of(paths, path_index, gains, start, n_robots)
+    g = _gains_array(controller, gains, n)
+    _check_counts(n, lanes=lanes, report_every=report_every, threads=threads)
+    dt = float(settings.dt)
+    sink, kept, common = _streams(trace, legs, on_complete, dt, report_every)
+    realism = _realism(robot_model)
+    runs = _runs(batch, rows, start, g, controller, robot, settings, realism, noise_ids)
+    user_sink = sink is not None and not isinstance(sink, _Recorder)
+    outcome, kernel, engine_name = _run_kernel(
+        controller, runs, realism, robot, dt, lanes, threads, user_sink, common
+    )
+    return SimResult(
+        run=RunMetrics.from_sums(outcome.out_f, outcome.out_i, dt),
+        trace=sink.build() if isinstance(sink, _Recorder) else None,
+        controller=controller.name,
+        gains=g,
+        gain_names=tuple(controller.gain_names),
+        settings=settings,
+        robot=robot,
+        path_names=path_names,
+        engine=engine_name,
+        threads=outcome.threads,
+        lanes=outcome.lanes,
+        compile_seconds=kernel.compile_seconds,
+        compiled_from_cache=kernel.cached,
+        robot_model=realism,
+        legs=outcome.out_legs if kept is not None else None,
+        leg_bins=_bins_by_robot(kept, n) if kept is not None else None,
+    )
 
-    check(controller, getattr(controller, "name", repr(controller)))
+
+def _run_kernel(
+    controller: Controller,
+    runs: engine.Runs,
+    realism: Realism,
+    robot: Robot,
+    dt: float,
+    lanes: int | None,
+    threads: int | None,
+    user_sink: bool,
+    common: dict[str, object],
+) -> tuple[engine.Outcome, build.Kernel, str]:
+    """Run ``runs`` on the fused kernel (a compiled law) or the batched path (a batched
+    command); (the outcome, the kernel used, "fused" or "batched"). Raises FloatingPointError
+    when the controller returned a non-finite command. ``common``: the engines'
+    shared keyword arguments (callbacks, tick limit, legs, trace rows)."""
+    from wpsim.controllers import compiled_law
+
+    n = int(runs.prow.shape[0])
+    real = not realism.is_ideal
+    law = compiled_law(controller)
+    if law is None:
+        kernel = build.batched(real, engine.warm_batched)
+        command = _batched_command(controller, robot, runs.batch, dt)
+        n_lanes = min(lanes or engine.BATCHED_LANES, n)
+        outcome = engine.run_batched(kernel.module, command, runs, lanes=n_lanes, **common)
+        return _checked(outcome, controller), kernel, "batched"
+    options = tuple(getattr(controller, "law_options", ()))
+    kernel, law_id = _fused_kernel(law, options, real)
+    if user_sink and lanes is None and threads is None:
+        n_threads, n_lanes = 1, n  # a user's sink: one thread, every run in flight
+    else:
+        n_threads = engine.auto_threads(runs, threads)
+        n_lanes = lanes or min(engine.FUSED_LANES, math.ceil(n / n_threads))
+    outcome = engine.run_fused(
+        kernel.module.run,
+        runs,
+        law_id=law_id,
+        lopt=build.option_values(options),
+        lanes=min(n_lanes, n),
+        threads=n_threads,
+        **common,
+    )
+    return _checked(outcome, controller), kernel, "fused"
+
+
+def _checked(outcome: engine.Outcome, controller: Controller) -> engine.Outcome:
+    """``outcome``, unless the controller returned a non-finite command (FloatingPointError,
+    naming the robot and the step)."""
+    if outcome.error is not None:
+        run_id, step, v, w = outcome.error
+        raise FloatingPointError(
+            f"controller {controller.name!r} returned a non-finite command for robot {run_id} "
+            f"at step {step} (v={v}, omega={w})"
+        )
+    return outcome
+
+
+def _batch_of(
+    paths: Polyline | Sequence[Polyline] | PathBatch,
+    path_index: Sequence[int] | None,
+    gains: object,
+    start: Pose | None,
+    n_robots: int | None,
+) -> tuple[PathBatch, tuple[str, ...], int, np.ndarray]:
+    """:func:`simulate`'s paths as a batch: the :class:`PathBatch`, each run's path name
+    (``path-<row>`` for a batch given as such), N (checked against every argument that implies
+    it) and each run's (N,) row in the batch."""
     if isinstance(paths, PathBatch):
         batch = paths
         polylines = list(batch.polylines)
@@ -432,14 +525,55 @@ def simulate(
         rows = np.asarray(path_index, dtype=np.int64)
         if rows.ndim != 1 or ((rows < 0) | (rows >= n_paths)).any():
             raise ValueError(f"path_index must be (N,) indices into the {n_paths} paths")
-    g = _gains_array(controller, gains, n)
-    if start is None:
-        x0 = batch.xy[rows, 0, 0].copy()
-        y0 = batch.xy[rows, 0, 1].copy()
-        th0 = fmath.arctan2(batch.seg_sin[rows, 1], batch.seg_cos[rows, 1])
+    if polylines:
+        names = tuple(polylines[r].name for r in rows)
     else:
-        x0, y0, th0 = start.x.copy(), start.y.copy(), start.heading.copy()
-    n_limit = settings.step_limits(batch.length, robot)[rows]
+        names = tuple(f"path-{r}" for r in rows)
+    return batch, names, n, rows
+
+
+def _streams(
+    trace: bool | TraceSink,
+    legs: bool | LegsCallback | None,
+    on_complete: CompletionCallback | None,
+    dt: float,
+    report_every: int | None,
+) -> tuple[object, list[LegHandover] | None, dict[str, object]]:
+    """:func:`simulate`'s outputs as they stream: (the trace sink or None, the list that keeps
+    the per-leg hand-overs when ``legs`` is True else None, the engines' keyword arguments:
+    callbacks, tick limit, legs, kernel rows, trace rows)."""
+    sink, wanted, trace_rows = _trace_sink(trace)
+    rows_sink = None if trace_rows == (0, 0) else sink  # no rows wanted: no trace buffer
+    legs = False if legs is None else legs
+    if legs is not True and legs is not False and not callable(legs):
+        raise TypeError(f"legs must be a bool or a callable(LegHandover), got {legs!r}")
+    kept: list[LegHandover] | None = [] if legs is True else None
+    legs_cb = legs if callable(legs) else (kept.append if kept is not None else None)
+    rows_cb, done_cb = _callbacks(rows_sink, on_complete, dt, wanted, legs_cb)
+    common = {
+        "rows": rows_cb,
+        "done": done_cb,
+        "max_ticks": report_every or engine.MAX_TICKS,
+        "legs": legs is not False,
+        "names": trace_schema.kernel_rows(wanted),
+        "trace_rows": trace_rows,
+    }
+    return sink, kept, common
+
+
+def _checked_settings(settings: SimSettings | None, controller: Controller) -> SimSettings:
+    """:func:`simulate`'s settings (default :class:`SimSettings`), and the controller checked."""
+    from wpsim.controllers import check
+
+    settings = SimSettings() if settings is None else settings
+    if not isinstance(settings, SimSettings):
+        raise TypeError(f"settings must be a SimSettings, got {type(settings).__name__}")
+    check(controller, getattr(controller, "name", repr(controller)))
+    return settings
+
+
+def _check_counts(n: int, *, lanes: object, report_every: object, threads: object) -> None:
+    """:func:`simulate`'s ``lanes`` and ``report_every`` (ints >= 1 or None) and ``threads``."""
     for name, value in (("lanes", lanes), ("report_every", report_every)):
         if value is not None and (
             isinstance(value, bool) or not isinstance(value, int) or value < 1
@@ -447,6 +581,11 @@ def simulate(
             raise ValueError(f"{name} must be an int >= 1 or None, got {value!r}")
     if threads is not None:
         engine.auto_threads(_work_queue(n, 0.0), threads)  # validates
+
+
+def _trace_sink(trace: bool | TraceSink) -> tuple[object, frozenset[str] | None, tuple[int, int]]:
+    """:func:`simulate`'s ``trace`` as (the sink or None, the columns it reads or None for all,
+    its ``trace_rows`` (steps, ticks))."""
     sink: object
     if trace is True:
         sink = _Recorder()
@@ -464,20 +603,36 @@ def simulate(
     trace_rows = tuple(int(v) for v in getattr(sink, "trace_rows", (1, 0)))
     if len(trace_rows) != 2 or min(trace_rows) < 0:
         raise ValueError(f"trace_rows must be (steps, ticks), each >= 0, got {trace_rows}")
-    rows_sink = None if trace_rows == (0, 0) else sink  # no rows wanted: no trace buffer
-    if legs is None:
-        legs = False
-    if legs is not True and legs is not False and not callable(legs):
-        raise TypeError(f"legs must be a bool or a callable(LegHandover), got {legs!r}")
-    kept: list[LegHandover] = []
-    legs_cb = legs if callable(legs) else (kept.append if legs is True else None)
+    return sink, wanted, trace_rows  # type: ignore[return-value]
+
+
+def _runs(
+    batch: PathBatch,
+    rows: np.ndarray,
+    start: Pose | None,
+    g: np.ndarray,
+    controller: Controller,
+    robot: Robot,
+    settings: SimSettings,
+    realism: Realism,
+    noise_ids: Sequence[int] | None,
+) -> engine.Runs:
+    """The kernel's input for :func:`simulate`'s N runs: start poses (by default on the first
+    waypoint facing the second), step limits, gains, the parameters and, under a model other
+    than ideal, its parameters and each run's noise key."""
+    n = int(rows.shape[0])
+    if start is None:
+        x0 = batch.xy[rows, 0, 0].copy()
+        y0 = batch.xy[rows, 0, 1].copy()
+        th0 = fmath.arctan2(batch.seg_sin[rows, 1], batch.seg_cos[rows, 1])
+    else:
+        x0, y0, th0 = start.x.copy(), start.y.copy(), start.heading.copy()
+    n_limit = settings.step_limits(batch.length, robot)[rows]
     dt = float(settings.dt)
     exact = settings.integrator == "exact"
-    realism = _realism(robot_model)
-    real = not realism.is_ideal
     par = engine.parameters(robot, dt, settings.tolerance, exact, float(settings.corridor))
     extra: dict[str, object] = {}
-    if real:
+    if not realism.is_ideal:
         rpar, extra_f = engine.real_parameters(realism, robot, dt)  # checks the periods
         if noise_ids is None:
             ids = np.arange(n, dtype=np.int64)
@@ -496,7 +651,7 @@ def simulate(
             "trace_f": st.N_TRACE_F_REAL,
         }
     nominal = batch.length[rows] / max(float(robot.v_ref), 1e-9) / dt
-    runs = engine.Runs(
+    return engine.Runs(
         batch=batch,
         prow=rows,
         x0=np.ascontiguousarray(x0, dtype=np.float64),
@@ -510,81 +665,6 @@ def simulate(
         memory_size=int(controller.memory_size),
         work=float(np.minimum(n_limit + 1.0, 1.5 * nominal + 1.0).sum()),
         **extra,  # type: ignore[arg-type]
-    )
-    rows_cb, done_cb = _callbacks(rows_sink, on_complete, dt, wanted, legs_cb)
-    with_legs = legs is not False
-    names = trace_schema.kernel_rows(wanted)
-    user_sink = sink is not None and not isinstance(sink, _Recorder)
-    max_ticks = report_every or engine.MAX_TICKS
-    name = controller.name
-    from wpsim.controllers import compiled_law
-
-    law = compiled_law(controller)
-    if law is not None:
-        kernel, law_id = _fused_kernel(law, tuple(getattr(controller, "law_options", ())), real)
-        if user_sink and lanes is None and threads is None:
-            n_threads, n_lanes = 1, n
-        else:
-            n_threads = engine.auto_threads(runs, threads)
-            n_lanes = lanes or min(engine.FUSED_LANES, math.ceil(n / n_threads))
-        outcome = engine.run_fused(
-            kernel.module.run,
-            runs,
-            law_id=law_id,
-            lopt=build.option_values(tuple(getattr(controller, "law_options", ()))),
-            lanes=min(n_lanes, n),
-            threads=n_threads,
-            rows=rows_cb,
-            done=done_cb,
-            max_ticks=max_ticks,
-            legs=with_legs,
-            names=names,
-            trace_rows=trace_rows,
-        )
-        engine_name = "fused"
-    else:
-        kernel = build.batched(real, engine.warm_batched)
-        n_lanes = min(lanes or engine.BATCHED_LANES, n)
-        outcome = engine.run_batched(
-            kernel.module,
-            _batched_command(controller, robot, batch, dt),
-            runs,
-            lanes=n_lanes,
-            rows=rows_cb,
-            done=done_cb,
-            max_ticks=max_ticks,
-            legs=with_legs,
-            names=names,
-            trace_rows=trace_rows,
-        )
-        engine_name = "batched"
-    if outcome.error is not None:
-        run_id, step, v, w = outcome.error
-        raise FloatingPointError(
-            f"controller {name!r} returned a non-finite command for robot {run_id} at step "
-            f"{step} (v={v}, omega={w})"
-        )
-    return SimResult(
-        run=RunMetrics.from_sums(outcome.out_f, outcome.out_i, dt),
-        trace=sink.build() if isinstance(sink, _Recorder) else None,
-        controller=name,
-        gains=g,
-        gain_names=tuple(controller.gain_names),
-        settings=settings,
-        robot=robot,
-        path_names=(
-            tuple(polylines[r].name for r in rows)
-            if polylines
-            else tuple(f"path-{r}" for r in rows)
-        ),
-        engine=engine_name,
-        threads=outcome.threads,
-        lanes=outcome.lanes,
-        compile_seconds=kernel.compile_seconds,
-        compiled_from_cache=kernel.cached,
-        robot_model=realism,
-        legs=outcome.out_legs if legs is True else None,
-        leg_bins=_bins_by_robot(kept, n) if legs is True else None,
     )
 
 

@@ -595,32 +595,10 @@ def run_batched(
         if legs and ctl[st.CTL_BIN_N] < m:
             store.grow(2 * store.bins.shape[0], ctl)
         status = kernels.after(  # type: ignore[attr-defined]
-            fs,
-            ints,
-            mem,
-            glane,
-            dead,
-            ctl,
-            v,
-            w,
-            ti,
-            order,
-            queue_args,
-            runs.gains,
-            geometry,
-            runs.par,
-            runs.rpar,
-            keys,
-            out_f,
-            out_i,
-            done_buf,
-            tr_f,
-            tr_i,
-            errv,
-            out_legs,
-            store.bins,
-            store.next,
-        )
+            fs, ints, mem, glane, dead, ctl, v, w, ti, order, queue_args, runs.gains, geometry,
+            runs.par, runs.rpar, keys, out_f, out_i, done_buf, tr_f, tr_i, errv, out_legs,
+            store.bins, store.next,
+        )  # fmt: skip
         if status == st.ST_ERROR:
             lane = int(ctl[st.CTL_ERR_LANE])
             err = (int(ints[lane, st.RUN]), int(ints[lane, st.STEP]), errv[0], errv[1])
