@@ -637,12 +637,16 @@ def test_a_second_process_loads_the_compiled_kernel_from_the_cache(tmp_path: obj
     import os
     import subprocess
     import sys
+    import uuid
     from pathlib import Path
 
     import wpsim.controllers.kanayama as kanayama
 
     module = Path(str(tmp_path)) / "eq8_copy_for_the_cache_test.py"
-    module.write_text(Path(kanayama.__file__).read_text())
+    # a line of its own (the kernel's cache key covers the law's source), so that the law is
+    # new to a kernel cache that an earlier run of this test filled
+    unique = f"\n# kernel cache test {uuid.uuid4().hex}\n"
+    module.write_text(Path(kanayama.__file__).read_text() + unique)
     code = (
         "import json; from wpsim import sim, paths, controllers; "
         "r = sim.simulate(paths.turn(90.0), "
