@@ -42,6 +42,8 @@ SMALL: dict[tuple[str, str], list[str]] = {
     ("wpsim", "sweep"): ["--seeds", "0:2", "--controllers", "new,pure_pursuit"],
     ("wpsim", "tune"): ["--evaluations", "200", "--particles", "20", "--validation-replicates=2"],
     ("wpsim", "reproduce"): [str(ROOT / "data" / "main.toml"), "--dry-run"],
+    # the suite of tests/test_evaluate.py (20 runs per controller), not v1's 664 x 7 controllers
+    ("wpsim", "evaluate"): ["--suite", str(ROOT / "tests" / "suites" / "tiny.toml")],
 }
 
 
