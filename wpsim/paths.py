@@ -137,6 +137,16 @@ class PathBatch:
             xy[i, :k] = p.waypoints
             xy[i, k:] = p.waypoints[-1]
             count[i] = k
+        length = np.array([p.length for p in polylines])
+        return cls.from_arrays(xy, count, length, tuple(polylines))
+
+    @classmethod
+    def from_arrays(
+        cls, xy: F64, count: I64, length: F64, polylines: tuple[Polyline, ...] = ()
+    ) -> PathBatch:
+        """The batch of padded waypoints ``xy`` (P, M, 2) mm, ``count`` (P,) and ``length``
+        (P,) mm: the segment directions (eq. 10) computed here, for every path at once."""
+        n, m = count.shape[0], xy.shape[1]
         d = np.diff(xy, axis=1)
         norm = fmath.hypot(d[..., 0], d[..., 1])
         norm[norm == 0] = 1.0  # padding: direction is never used there
@@ -147,11 +157,11 @@ class PathBatch:
         seg_cos[:, 0] = seg_cos[:, 1]
         seg_sin[:, 0] = seg_sin[:, 1]
         # Padding columns (past the last waypoint) keep the last segment's direction.
-        for i, k in enumerate(count):
-            seg_cos[i, k:] = seg_cos[i, k - 1]
-            seg_sin[i, k:] = seg_sin[i, k - 1]
-        length = np.array([p.length for p in polylines])
-        return cls(xy, count, seg_cos, seg_sin, length, tuple(polylines))
+        past = np.arange(m)[None, :] >= count[:, None]
+        rows = np.arange(n)
+        seg_cos[past] = np.repeat(seg_cos[rows, count - 1], m - count)
+        seg_sin[past] = np.repeat(seg_sin[rows, count - 1], m - count)
+        return cls(xy, count, seg_cos, seg_sin, length, polylines)
 
 
 # --------------------------------------------------------------------------- scenarios

@@ -80,22 +80,7 @@ class Paths:
     def path_batch(self) -> PathBatch:
         """The simulator's :class:`wpsim.paths.PathBatch` of these polylines (the values of
         :meth:`PathBatch.from_polylines`, with no Polyline objects)."""
-        xy, count = self.xy, self.count
-        n, m = count.shape[0], xy.shape[1]
-        d = self.segments()
-        norm = fmath.hypot(d[..., 0], d[..., 1])
-        norm[norm == 0] = 1.0  # padding: direction is never used there
-        seg_cos = np.empty((n, m))
-        seg_sin = np.empty((n, m))
-        seg_cos[:, 1:] = d[..., 0] / norm
-        seg_sin[:, 1:] = d[..., 1] / norm
-        seg_cos[:, 0] = seg_cos[:, 1]
-        seg_sin[:, 0] = seg_sin[:, 1]
-        past = np.arange(m)[None, :] >= count[:, None]  # keep the last segment's direction
-        rows = np.arange(n)
-        seg_cos[past] = np.repeat(seg_cos[rows, count - 1], m - count)
-        seg_sin[past] = np.repeat(seg_sin[rows, count - 1], m - count)
-        return PathBatch(xy, count, seg_cos, seg_sin, self.lengths(), ())
+        return PathBatch.from_arrays(self.xy, self.count, self.lengths())
 
 
 def _pad(xy: F64, m: int) -> F64:
