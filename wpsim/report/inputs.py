@@ -295,11 +295,9 @@ def _is_tune_log(path: str) -> bool:
 
 
 def sha256(path: str | os.PathLike[str]) -> str:
-    h = hashlib.sha256()
+    """The sha256 (hex) of a file's bytes."""
     with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def load_inputs(
