@@ -36,6 +36,7 @@ from importlib import resources
 
 import numpy as np
 
+from wpsim import trace
 from wpsim.legs import HIST_BITS
 from wpsim.logs import codec
 from wpsim.logs import protobuf as pb
@@ -99,39 +100,25 @@ def message_class(full_name: str) -> type:
 
 #: Robot models whose derived columns the reader can recompute.
 IDEAL = "ideal"
+#: The column sets below are read from the one trace schema, :data:`wpsim.trace.COLUMNS`
+#: (its ``realistic``, ``stored`` and ``integer`` flags), which the kernel and the simulator
+#: share.
 #: The columns a simulator hands a trace sink that are float64 (all but waypoint), in order.
-FLOAT_COLUMNS: tuple[str, ...] = (
-    "x",
-    "y",
-    "heading",
-    "v_cmd",
-    "omega_cmd",
-    "v",
-    "omega",
-    "wheel_right",
-    "wheel_left",
-    "x_e",
-    "y_e",
-    "theta_e",
-    "cross_track",
+FLOAT_COLUMNS: tuple[str, ...] = tuple(
+    c.name for c in trace.COLUMNS if not (c.realistic or c.integer or c.name == "t")
 )
-INT_COLUMNS: tuple[str, ...] = ("waypoint",)
-_IDEAL_PRIMARY = ("x", "y", "heading", "v_cmd", "omega_cmd", "waypoint")
+INT_COLUMNS: tuple[str, ...] = tuple(c.name for c in trace.COLUMNS if c.integer)
+#: The columns an ideal model's log stores (the reader recomputes the rest).
+IDEAL_PRIMARY: tuple[str, ...] = tuple(c.name for c in trace.COLUMNS if c.stored)
 #: Derived columns of the ideal model, recomputed by the reader (:mod:`wpsim.logs.codec`).
-IDEAL_DERIVED: tuple[str, ...] = tuple(c for c in FLOAT_COLUMNS if c not in _IDEAL_PRIMARY)
+IDEAL_DERIVED: tuple[str, ...] = tuple(c for c in FLOAT_COLUMNS if c not in IDEAL_PRIMARY)
 
 
 #: Trace columns beyond the ideal model's, by robot model (float64 each): the reader's trace
 #: table has them (null for runs of other models). A model that is not "ideal" stores every
 #: column it is given; those not listed here are still listed in the log (metadata
 #: ``trace_columns``, written when the file completes) and read.
-_REALISM_COLUMNS = (
-    "wheel_right_delivered",
-    "wheel_left_delivered",
-    "est_x",
-    "est_y",
-    "est_heading",
-)
+_REALISM_COLUMNS = tuple(c.name for c in trace.COLUMNS if c.realistic)
 #: (the columns of :data:`wpsim.sim.REALISM_TRACE_FIELDS`: the delivered wheel speeds and the
 #: estimated pose; with these models ``wheel_right``/``wheel_left`` are the commanded ones.)
 MODEL_COLUMNS: dict[str, tuple[str, ...]] = {
@@ -145,7 +132,7 @@ def primary_columns(model: str, stride: int, given: tuple[str, ...]) -> tuple[st
     (1: every step): for the ideal model its primary columns (plus x_e, y_e when decimated);
     for any other model every column but ``t`` (a model the reader cannot replay)."""
     if model == IDEAL:
-        keep = set(_IDEAL_PRIMARY) | ({"x_e", "y_e"} if stride > 1 else set())
+        keep = set(IDEAL_PRIMARY) | ({"x_e", "y_e"} if stride > 1 else set())
         return tuple(c for c in given if c in keep)
     return tuple(c for c in given if c != "t")
 

@@ -239,7 +239,7 @@ _WAYPOINT_FIELDS = ("waypoints_x", "waypoints_y", "turn_angles")
 
 
 #: The trace fields a sink keeps of each hand-over (the rest it does not need).
-_KEPT = ("x", "y", "heading", "v_cmd", "omega_cmd", "waypoint")
+_KEPT = schemas.IDEAL_PRIMARY
 
 
 class BatchSink:
