@@ -29,7 +29,9 @@ assert: speed depends on the machine and its load):
   trace, each sweep's robot-steps/s as a share of :func:`wpsim.sim.simulate`'s on the same runs
   in the same session (``share_<mode>``; targets ≥ 0.5 with ``--trace none`` and ≥ 0.25 with
   the full trace, judged from the history, never asserted), and the microseconds per run
-  outside the simulator (``us_per_run_outside_<mode>``).
+  outside the simulator (``us_per_run_outside_<mode>``). The simulator is also timed with the
+  per-leg sums and |T| bins that a logged sweep's kernel computes (``legs_cost``: what they
+  add; ``share_<mode>_of_legs``: the sweep against that, the share its log's work leaves).
 - ``test_mcap_package_writer``, ``test_mcap_package_reader``: the ``mcap`` package's writer and
   reader against wpsim's on the same records, ``package_time_ratio`` (the package's time over
   wpsim's; :mod:`wpsim.logs.mcapio` keeps its own code where it is above ~1.1).
@@ -510,10 +512,11 @@ SHARE_MODES = (("none_nopose", "none", 0.0), ("none", "none", 10.0), ("full", "f
 SHARE_PATHS = 4000
 
 
-def simulate_alone(cfg: SweepConfig) -> tuple[int, float, int]:
+def simulate_alone(cfg: SweepConfig, *, legs: bool = False) -> tuple[int, float, int]:
     """The sweep's runs through :func:`wpsim.sim.simulate` alone: its batches expanded as the
-    sweep expands them (untimed), then simulated one after the other with no trace, no legs and
-    no log, on the simulator's default threads; (robot-steps, wall seconds, arrived)."""
+    sweep expands them (untimed), then simulated one after the other with no trace and no log
+    (and, with ``legs``, the per-leg sums and |T| bins that every logged sweep has its kernel
+    compute), on the simulator's default threads; (robot-steps, wall seconds, arrived)."""
     from wpsim.sim import simulate
     from wpsim.sweep.batch import expand
     from wpsim.sweep.plan import Plan
@@ -538,6 +541,7 @@ def simulate_alone(cfg: SweepConfig) -> tuple[int, float, int]:
             path_index=batch.path,
             robot_model=batch.model,
             noise_ids=batch.run,
+            legs=legs,
         ).run
         steps += int((run.steps + 1).sum())
         arrived += int(run.arrived.sum())
@@ -562,6 +566,13 @@ def test_sweep_share_of_simulator(benchmark, tmp_path: Path, size: int | None) -
     info["runs"] = cfg.n_runs
     info["robot_steps"] = alone[0]
     info["robot_steps_per_s_simulate"] = alone[0] / alone[1]
+    # the simulator with the per-leg sums a log needs: the fastest any logged sweep can go
+    # here, so share_<mode>_of_legs is what the log's own work (Python, encoding, zstd, writes)
+    # leaves of it, and legs_cost what the per-leg sums add to the simulation
+    with_legs = min((simulate_alone(cfg, legs=True) for _ in range(rounds)), key=lambda r: r[1])
+    assert with_legs[0] == alone[0] and with_legs[2] == alone[2]
+    info["robot_steps_per_s_simulate_legs"] = with_legs[0] / with_legs[1]
+    info["legs_cost"] = with_legs[1] / alone[1] - 1.0
     info["load_before"] = os.getloadavg()[0]
     last: list = []
     for label, trace, pose_rate in SHARE_MODES:
@@ -582,6 +593,7 @@ def test_sweep_share_of_simulator(benchmark, tmp_path: Path, size: int | None) -
         rate = result.robot_steps / result.seconds
         info[f"robot_steps_per_s_{label}"] = rate
         info[f"share_{label}"] = rate / info["robot_steps_per_s_simulate"]
+        info[f"share_{label}_of_legs"] = rate / info["robot_steps_per_s_simulate_legs"]
         info[f"us_per_run_outside_{label}"] = (result.seconds - alone[1]) / cfg.n_runs * 1e6
         info[f"bytes_per_run_{label}"] = result.bytes / cfg.n_runs
         last = [mode, result]
