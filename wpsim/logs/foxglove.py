@@ -16,9 +16,12 @@ wpsim topics stay in mm). The schemas are those of Foxglove's published package
 
 The messages are encoded by hand, against those schemas' field numbers (checked by
 ``tests/logs/test_roundtrip.py``, which decodes them with the official classes): a pose is encoded
-with every field present (zeros included), so each pose has the same 69-byte layout and a whole
-message is built with numpy from a structured array, without a Python loop (the official classes
-build one Python object per pose).
+with the fields a planar robot can make non-zero (position x, y; orientation z, w), always
+present, and without the three that are always zero (position z, orientation x, y), which proto3
+readers take as 0 (the official encoder leaves them out too). So each pose has the same 42-byte
+layout (69 with the zeros: 39 % fewer bytes to compress and write) and a whole message is built
+with numpy from a structured array, without a Python loop (the official classes build one Python
+object per pose).
 """
 
 from __future__ import annotations
@@ -88,30 +91,29 @@ def _timestamp(number: int, t_ns: int) -> bytes:
     return pb.field_bytes(number, pb.field_varint(1, sec) + pb.field_varint(2, nsec))
 
 
-# One pose as a repeated PosesInFrame.poses element: tag, len, Pose{position{x,y,z},
-# orientation{x,y,z,w}}, every double field present.
+# One pose as a repeated PosesInFrame.poses element: tag, len, Pose{position{x, y},
+# orientation{z, w}}, these four double fields always present (the always-zero position.z and
+# orientation.x, .y left out: proto3 reads them as 0).
 _POSE_FIELDS: list[tuple[str, str]] = [("k", "u1"), ("n", "u1"), ("kp", "u1"), ("np", "u1")]
-for _c in "xyz":
-    _POSE_FIELDS += [(f"t{_c}", "u1"), (_c, "<f8")]
+_POSE_FIELDS += [("tx", "u1"), ("x", "<f8"), ("ty", "u1"), ("y", "<f8")]
 _POSE_FIELDS += [("ko", "u1"), ("no", "u1")]
-for _c in "xyzw":
-    _POSE_FIELDS += [(f"tq{_c}", "u1"), (f"q{_c}", "<f8")]
+_POSE_FIELDS += [("tqz", "u1"), ("qz", "<f8"), ("tqw", "u1"), ("qw", "<f8")]
 _POSE_DTYPE = np.dtype(_POSE_FIELDS)  # packed: no alignment padding
-assert _POSE_DTYPE.itemsize == 69
+assert _POSE_DTYPE.itemsize == 42
 
 
 def _pose_template(n: int) -> np.ndarray:
     rec = np.zeros(n, _POSE_DTYPE)
     rec["k"] = (3 << 3) | pb.WIRE_LEN  # PosesInFrame.poses = 3
-    rec["n"] = 67
+    rec["n"] = 40
     rec["kp"] = (1 << 3) | pb.WIRE_LEN  # Pose.position = 1
-    rec["np"] = 27
+    rec["np"] = 18
     rec["ko"] = (2 << 3) | pb.WIRE_LEN  # Pose.orientation = 2
-    rec["no"] = 36
-    for i, c in enumerate("xyz"):
-        rec[f"t{c}"] = ((i + 1) << 3) | pb.WIRE_I64
-    for i, c in enumerate("xyzw"):
-        rec[f"tq{c}"] = ((i + 1) << 3) | pb.WIRE_I64
+    rec["no"] = 18
+    rec["tx"] = (1 << 3) | pb.WIRE_I64  # Vector3.x = 1
+    rec["ty"] = (2 << 3) | pb.WIRE_I64  # Vector3.y = 2
+    rec["tqz"] = (3 << 3) | pb.WIRE_I64  # Quaternion.z = 3
+    rec["tqw"] = (4 << 3) | pb.WIRE_I64  # Quaternion.w = 4
     return rec
 
 
