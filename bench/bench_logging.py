@@ -570,7 +570,7 @@ def test_sweep_share_of_simulator(benchmark, tmp_path: Path, size: int | None) -
     # here, so share_<mode>_of_legs is what the log's own work (Python, encoding, zstd, writes)
     # leaves of it, and legs_cost what the per-leg sums add to the simulation
     with_legs = min((simulate_alone(cfg, legs=True) for _ in range(rounds)), key=lambda r: r[1])
-    assert with_legs[0] == alone[0] and with_legs[2] == alone[2]
+    assert (with_legs[0], with_legs[2]) == (alone[0], alone[2])
     info["robot_steps_per_s_simulate_legs"] = with_legs[0] / with_legs[1]
     info["legs_cost"] = with_legs[1] / alone[1] - 1.0
     info["load_before"] = os.getloadavg()[0]
