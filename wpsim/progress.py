@@ -75,11 +75,6 @@ class Progress:
         """A progress that never draws (what None means to a job)."""
         return cls(0, enabled=False)
 
-    @property
-    def runs_done(self) -> int:
-        """Units done (the name a sweep's callers use)."""
-        return self.done
-
     def update(
         self,
         done: int,

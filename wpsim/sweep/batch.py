@@ -245,8 +245,3 @@ def expand(config: SweepPlan, plan: Plan, shard: Shard) -> Batch:
         offset=np.asarray(config.heading_offsets, dtype=np.float64)[offset],
         settings=config.settings(dt, tolerance),
     )
-
-
-def robot_of(config: SweepPlan) -> Robot:
-    """The sweep's robot parameters."""
-    return config.robot

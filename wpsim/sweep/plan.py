@@ -324,10 +324,6 @@ class SweepPlan:
         flush()
         return tuple(out)
 
-    def plan_lazily(self) -> Plan:
-        """The sweep's batches as a lazy :class:`Plan`."""
-        return Plan(self)
-
     def polylines(self) -> list[tuple[str, Polyline, int | None]]:
         """(scenario, polyline, seed) of every path of the sweep, in order."""
         out: list[tuple[str, Polyline, int | None]] = []

@@ -129,11 +129,6 @@ class Assessment:
         }
 
 
-def _assess(objective: TuningObjective, gains: F64, label: str) -> Assessment:
-    e = objective.evaluate(gains[None, :])
-    return _assessment(e, 0, gains, label)
-
-
 def _assessment(e: Evaluation, i: int, gains: F64, label: str) -> Assessment:
     return Assessment(
         label=label,
