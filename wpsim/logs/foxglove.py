@@ -170,54 +170,6 @@ _POINT_DTYPE = np.dtype(
 )
 
 
-def _points(number: int, xy_mm: np.ndarray) -> bytes:
-    """Repeated ``foxglove.Point3`` field ``number`` for (M, 2) points in mm (z = 0), in m."""
-    rec = np.zeros(xy_mm.shape[0], _POINT_DTYPE)
-    rec["k"] = (number << 3) | pb.WIRE_LEN
-    rec["n"] = 27
-    rec["tx"] = (1 << 3) | pb.WIRE_I64
-    rec["ty"] = (2 << 3) | pb.WIRE_I64
-    rec["tz"] = (3 << 3) | pb.WIRE_I64
-    rec["x"] = xy_mm[:, 0] * MM
-    rec["y"] = xy_mm[:, 1] * MM
-    return rec.tobytes()
-
-
-def scene_update(
-    runs: Sequence[int],
-    waypoints: Sequence[np.ndarray],
-    labels: Sequence[dict[str, str]],
-    controller: str,
-    *,
-    t_ns: int = 0,
-) -> bytes:
-    """A ``foxglove.SceneUpdate`` with one line-strip entity per run through its waypoints.
-
-    Args:
-        runs: run ids (entity ids ``run-<id>``).
-        waypoints: (M, 2) waypoints of each run, mm.
-        labels: metadata key/values shown for each entity in Foxglove.
-        controller: picks the line color.
-        t_ns: the entities' timestamp (the batch's start on the log's time line), ns.
-    """
-    r, g, b = CONTROLLER_COLORS.get(controller, (0.6, 0.6, 0.6))
-    rgba = pb.field_double(1, r) + pb.field_double(2, g) + pb.field_double(3, b)
-    color = pb.field_bytes(6, rgba + pb.field_double(4, 0.8))
-    # LINE_STRIP, 2 px thick, scale invariant
-    line_head = pb.field_varint(1, 0) + pb.field_double(3, 2.0) + pb.field_varint(4, 1)
-    common = _timestamp(1, t_ns) + pb.field_string(2, FRAME)
-    lifetime = pb.field_bytes(4, b"")  # zero: the entity stays until replaced
-    out = bytearray()
-    for run, wp, meta in zip(runs, waypoints, labels, strict=True):
-        line = line_head + _points(5, np.asarray(wp, dtype=np.float64)) + color
-        entity = common + pb.field_string(3, f"run-{run}") + lifetime
-        for key, value in meta.items():
-            entity += pb.field_bytes(6, pb.field_string(1, key) + pb.field_string(2, value))
-        entity += pb.field_bytes(11, line)
-        out += pb.field_bytes(2, entity)
-    return bytes(out)
-
-
 def scene_update_many(
     runs: np.ndarray,
     waypoints: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -226,7 +178,9 @@ def scene_update_many(
     *,
     t_ns: int = 0,
 ) -> bytes:
-    """:func:`scene_update` for N runs at once, with numpy (the same bytes).
+    """A ``foxglove.SceneUpdate`` with one line-strip entity per run through its waypoints, for
+    N runs at once, with numpy (``tests/logs/test_foxglove_scene.py`` checks it against a plain
+    encoding, run by run).
 
     Args:
         runs: (N,) run ids.
