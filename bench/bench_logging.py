@@ -568,11 +568,14 @@ def test_sweep_share_of_simulator(benchmark, tmp_path: Path, size: int | None) -
     info["robot_steps_per_s_simulate"] = alone[0] / alone[1]
     # the simulator with the per-leg sums a log needs: the fastest any logged sweep can go
     # here, so share_<mode>_of_legs is what the log's own work (Python, encoding, zstd, writes)
-    # leaves of it, and legs_cost what the per-leg sums add to the simulation
-    with_legs = min((simulate_alone(cfg, legs=True) for _ in range(rounds)), key=lambda r: r[1])
-    assert (with_legs[0], with_legs[2]) == (alone[0], alone[2])
-    info["robot_steps_per_s_simulate_legs"] = with_legs[0] / with_legs[1]
-    info["legs_cost"] = with_legs[1] / alone[1] - 1.0
+    # leaves of it, and legs_cost what the per-leg sums add to the simulation (timed runs only:
+    # untimed, it would compile a kernel specialisation that nothing else in the suite uses, ~6 s)
+    with_legs = None
+    if timed:
+        with_legs = min((simulate_alone(cfg, legs=True) for _ in range(rounds)), key=lambda r: r[1])
+        assert (with_legs[0], with_legs[2]) == (alone[0], alone[2])
+        info["robot_steps_per_s_simulate_legs"] = with_legs[0] / with_legs[1]
+        info["legs_cost"] = with_legs[1] / alone[1] - 1.0
     info["load_before"] = os.getloadavg()[0]
     last: list = []
     for label, trace, pose_rate in SHARE_MODES:
@@ -593,7 +596,8 @@ def test_sweep_share_of_simulator(benchmark, tmp_path: Path, size: int | None) -
         rate = result.robot_steps / result.seconds
         info[f"robot_steps_per_s_{label}"] = rate
         info[f"share_{label}"] = rate / info["robot_steps_per_s_simulate"]
-        info[f"share_{label}_of_legs"] = rate / info["robot_steps_per_s_simulate_legs"]
+        if with_legs is not None:
+            info[f"share_{label}_of_legs"] = rate / info["robot_steps_per_s_simulate_legs"]
         info[f"us_per_run_outside_{label}"] = (result.seconds - alone[1]) / cfg.n_runs * 1e6
         info[f"bytes_per_run_{label}"] = result.bytes / cfg.n_runs
         last = [mode, result]
