@@ -39,8 +39,6 @@ import math
 
 import numba
 import numpy as np
-from numba.core import types
-from numba.extending import intrinsic
 
 from wpsim.kernel.records import Err
 
@@ -216,28 +214,17 @@ N_HIST = (HIST_EXP_MAX - HIST_EXP_MIN) << HIST_BITS
 BIN_CHUNK = 1024
 
 
-@intrinsic
-def float_bits(typingctx, x):
-    """The IEEE-754 bit pattern of the float64 ``x`` as an int64 (an LLVM bitcast: no
-    instruction; numba has no scalar view)."""
-    if x != types.float64:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(types.int64))
-
-    return types.int64(types.float64), codegen
-
-
 @numba.njit(inline="always")
 def hist_bin(a):
     """The histogram bin (0 … N_HIST − 1) of |T| = ``a`` >= 0: ``(bits of a) >> (52 −
-    HIST_BITS)`` less HIST_BASE, clipped (0 for a NaN, the last bin for +inf)."""
+    HIST_BITS)`` less HIST_BASE, clipped, computed exactly through frexp (a = m 2^e, m in
+    [0.5, 1): the biased exponent is e + 1022 and the top mantissa bits floor((2m − 1) 2^b))."""
     if not a > 0.0:
         return 0
     if a == math.inf:
         return N_HIST - 1
-    b = float_bits(a) >> (52 - HIST_BITS)
+    m, e = math.frexp(a)
+    b = ((e + 1022) << HIST_BITS) + np.int64(math.floor((2.0 * m - 1.0) * (1 << HIST_BITS)))
     return min(max(b - HIST_BASE, 0), N_HIST - 1)
 
 
