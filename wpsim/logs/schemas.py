@@ -132,9 +132,15 @@ def primary_columns(model: str, stride: int, given: tuple[str, ...]) -> tuple[st
     (1: every step): for the ideal model its primary columns (plus x_e, y_e when decimated);
     for any other model every column but ``t`` (a model the reader cannot replay)."""
     if model == IDEAL:
-        keep = set(IDEAL_PRIMARY) | ({"x_e", "y_e"} if stride > 1 else set())
+        keep = ideal_stored(stride)
         return tuple(c for c in given if c in keep)
     return tuple(c for c in given if c != "t")
+
+
+def ideal_stored(stride: int) -> frozenset[str]:
+    """The trace columns an ideal model's log stores at ``stride``: :data:`IDEAL_PRIMARY`, and
+    x_e, y_e when decimated (stride > 1: the reader cannot replay eq. 3 across skipped steps)."""
+    return frozenset(IDEAL_PRIMARY) | ({"x_e", "y_e"} if stride > 1 else frozenset())
 
 
 def trace_mode(value: object) -> tuple[str, int]:

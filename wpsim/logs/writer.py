@@ -238,10 +238,6 @@ class RunTable:
 _WAYPOINT_FIELDS = ("waypoints_x", "waypoints_y", "turn_angles")
 
 
-#: The trace fields a sink keeps of each hand-over (the rest it does not need).
-_KEPT = schemas.IDEAL_PRIMARY
-
-
 class BatchSink:
     """The :class:`wpsim.sim.TraceSink` of one batch: trace rows into TraceBlock messages (the
     primary columns, rows grouped by run), decimated poses into ``foxglove.PosesInFrame``
@@ -308,7 +304,7 @@ class BatchSink:
         if self._model != schemas.IDEAL:  # a model the reader cannot replay: keep everything
             self._kept = None
         else:
-            self._kept = set(_KEPT) | ({"x_e", "y_e"} if self._stride > 1 else set())
+            self._kept = schemas.ideal_stored(self._stride)  # the fields a sink keeps
         #: The trace fields and rows this sink reads (:class:`wpsim.sim.TraceSink`): None and
         #: every row (rows made by hand), or, with ``kernel_legs``, the trace's columns of the
         #: trace's steps and the pose of the Foxglove pose ticks.
