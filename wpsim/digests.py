@@ -51,6 +51,7 @@ __all__ = [
     "Comparison",
     "check",
     "compare",
+    "file_sha256",
     "file_tables",
     "frame_digest",
     "job_digests",
@@ -143,6 +144,12 @@ def _canonical(value: Any) -> Any:
     if isinstance(value, float):
         return {"f8": value.hex()}
     return value
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """The sha256 (hex) of a file's bytes (the inputs a report or a scorecard lists)."""
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def json_digest(value: Any) -> str:

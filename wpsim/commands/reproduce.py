@@ -102,7 +102,7 @@ def load(
 
 def _about() -> dict[str, str]:
     """What made a digests file (shown beside a difference, never compared)."""
-    from wpsim.report.inputs import sha256
+    from wpsim.digests import file_sha256
     from wpsim.report.reproducibility import lock_file, versions
     from wpsim.sweep.provenance import git_commit
 
@@ -112,7 +112,7 @@ def _about() -> dict[str, str]:
     return {
         **{k: have[k] for k in ("python", "wpsim", "numpy", "numba", "polars") if k in have},
         "git commit": sha + ("+dirty" if dirty == "true" else ""),
-        "lock file sha256": sha256(lock) if lock is not None else "none",
+        "lock file sha256": file_sha256(lock) if lock is not None else "none",
     }
 
 

@@ -60,6 +60,7 @@ import numpy as np
 import wpsim
 from wpsim import controllers, paths
 from wpsim.controllers import BUILTIN, Controller
+from wpsim.digests import file_sha256
 from wpsim.errors import Pose
 from wpsim.evaluation.suite import PARTS, Suite
 from wpsim.kernel import fmath
@@ -143,15 +144,9 @@ def safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name) or "controller"
 
 
-def _sha256(path: str | os.PathLike[str]) -> str:
-    """The sha256 (hex) of a file's bytes."""
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
-
-
 def _files(directory: Path, names: Sequence[str]) -> list[dict[str, Any]]:
     return [
-        {"file": n, "bytes": (directory / n).stat().st_size, "sha256": _sha256(directory / n)}
+        {"file": n, "bytes": (directory / n).stat().st_size, "sha256": file_sha256(directory / n)}
         for n in names
     ]
 

@@ -13,7 +13,6 @@ Nothing here simulates. Units: mm, mm/s, rad/s, s.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 from collections.abc import Sequence
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from wpsim.digests import file_sha256
 from wpsim.paper import CONTROLLERS, PAPER_LABELS, several_settings
 from wpsim.progress import Progress
 from wpsim.report.model import InputFile
@@ -39,7 +39,6 @@ __all__ = [
     "read_tune_run",
     "read_tune_summary",
     "robot_model_of",
-    "sha256",
 ]
 
 #: The paper's trajectories, in Table III order, and their labels (Table III's rows).
@@ -294,12 +293,6 @@ def _is_tune_log(path: str) -> bool:
     return any(ch.topic == "/tune/config" for ch in summary.channels.values())
 
 
-def sha256(path: str | os.PathLike[str]) -> str:
-    """The sha256 (hex) of a file's bytes."""
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
-
-
 def load_inputs(
     paths: Sequence[str | os.PathLike[str]], *, progress: Progress | None = None
 ) -> Inputs:
@@ -361,7 +354,7 @@ def load_inputs(
         if sharded:
             size, digest = shards.total_bytes(path), shards.sha256(path)
         else:
-            size, digest = os.path.getsize(path), sha256(path)
+            size, digest = os.path.getsize(path), file_sha256(path)
         files.append(InputFile(path, kind, size, digest, contents))
     runs = _complete_runs([log for log in sweeps if log.path not in studies | models])
     sensitivity = (

@@ -15,7 +15,8 @@ import re
 from importlib import metadata
 from pathlib import Path
 
-from wpsim.report.inputs import Inputs, sha256
+from wpsim.digests import file_sha256
+from wpsim.report.inputs import Inputs
 from wpsim.report.model import Reproducibility
 from wpsim.report.text import short_list
 from wpsim.sweep.provenance import git_commit
@@ -89,7 +90,7 @@ def lock_rows() -> tuple[tuple[str, str], ...]:
     lock = locked(path)
     differ = [n for n in lock if _installed(n) != lock[n]]
     match = "matches the lock" if not differ else f"differs from the lock in {', '.join(differ)}"
-    return (("lock file", f"{LOCK_FILE} (sha256 {sha256(path)})"), ("environment", match))
+    return (("lock file", f"{LOCK_FILE} (sha256 {file_sha256(path)})"), ("environment", match))
 
 
 def _commit(sha: str, dirty: str) -> str:

@@ -36,11 +36,11 @@ import numpy as np
 import polars as pl
 
 from wpsim import analysis
+from wpsim.digests import file_sha256
 from wpsim.evaluation.runs import Builtins, Evaluated, Failure, safe_name
 from wpsim.evaluation.suite import Suite
 from wpsim.report import figures as figs
 from wpsim.report import render
-from wpsim.report.inputs import sha256
 from wpsim.report.model import FigureRef, InputFile, Report, Reproducibility, Section, Table
 from wpsim.report.reproducibility import lock_rows, versions
 from wpsim.report.tables import constant_metrics, controller_rank
@@ -1189,7 +1189,7 @@ def _inputs(data: CardData) -> tuple[InputFile, ...]:
     for path in data.logs:
         f = known.get(os.fspath(path))
         size = f["bytes"] if f else os.path.getsize(path)
-        digest = f["sha256"] if f else sha256(path)
+        digest = f["sha256"] if f else file_sha256(path)
         kind = "built-ins' sweep" if f else "sweep log"
         out.append(InputFile(os.fspath(path), kind, int(size), digest))
     return tuple(out)
