@@ -164,6 +164,13 @@ def test_curate_rejects_what_is_not_a_benchmark_document():
 def test_machine_key_from_hardware_or_name(monkeypatch):
     monkeypatch.delenv(results.MACHINE_ENV, raising=False)
     assert results.machine_key(document([])["machine_info"]) == MACHINE
+    # a CPU with AVX-512 gets a folder of its own: the same brand string without it is another
+    # CPU generation, and numba compiles the kernels for it differently
+    info = document([])["machine_info"]
+    info["cpu"]["flags"] = ["sse2", "avx2", "avx512f", "avx512bw"]
+    assert results.machine_key(info) == "box-test-cpu-avx512-2cpu-py3.11"
+    info["cpu"]["flags"] = ["sse2", "avx2"]
+    assert results.machine_key(info) == MACHINE
     assert results.machine_key({}, "CI runner #1") == "ci-runner-1"
     monkeypatch.setenv(results.MACHINE_ENV, "Lab desktop")
     assert results.machine_key(document([])["machine_info"]) == "lab-desktop"

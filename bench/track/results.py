@@ -68,11 +68,14 @@ def _slug(text: str) -> str:
 
 
 def machine_key(machine_info: Mapping[str, Any], override: str | None = None) -> str:
-    """The name of a machine's folder in the history, e.g. ``vm-intel-xeon-processor-2cpu-py3.11``.
+    """The name of a machine's folder in the history, e.g. ``vm-amd-epyc-avx512-2cpu-py3.11``.
 
-    Made of the host name, the CPU model and count (from pytest-benchmark's ``machine_info``) and
-    the Python version, because timings are only comparable on the same hardware and interpreter.
-    ``override`` (or the environment variable ``WPSIM_BENCH_MACHINE``) names the machine instead.
+    Made of the host name, the CPU model, ``avx512`` if the CPU has AVX-512 (``avx512f`` among
+    its flags), the CPU count (from pytest-benchmark's ``machine_info``) and the Python version,
+    because timings are only comparable on the same hardware and interpreter: cloud VMs report
+    one brand, such as ``AMD EPYC``, for CPU generations with and without AVX-512, whose kernels
+    numba compiles differently. ``override`` (or the environment variable
+    ``WPSIM_BENCH_MACHINE``) names the machine instead.
 
     Raises:
         ValueError: if the name given is empty.
@@ -89,6 +92,7 @@ def machine_key(machine_info: Mapping[str, Any], override: str | None = None) ->
     parts = [
         str(machine_info.get("node") or "host"),
         str(brand or "cpu"),
+        "avx512" if "avx512f" in (cpu.get("flags") or ()) else "",
         f"{count}cpu" if count else "",
         f"py{python}" if python else "",
     ]
