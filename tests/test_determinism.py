@@ -47,8 +47,8 @@ TUNE = (
 )
 
 
-def _wpsim(*args: str, cwd: Path, one_core: bool = False) -> str:
-    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
+def _wpsim(*args: str, cwd: Path, one_core: bool = False, env: dict[str, str] | None = None) -> str:
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT), **(env or {})}
     done = subprocess.run(
         [sys.executable, "-m", "wpsim", *args],
         cwd=cwd,
@@ -105,6 +105,50 @@ def test_a_realistic_tuning_is_the_same_on_two_dask_workers(
     first_tuning: dict[str, object], tmp_path: Path
 ) -> None:
     assert _tune(tmp_path / "workers", "--workers", "2") == first_tuning
+
+
+def _numpy_avx512() -> list[str]:
+    """numpy's AVX-512 code paths that it would run on this CPU (NPY_DISABLE_CPU_FEATURES
+    names), [] where it has none."""
+    try:
+        from numpy._core import _multiarray_umath as umath
+    except ImportError:  # numpy 1.x
+        from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
+    dispatch = getattr(umath, "__cpu_dispatch__", [])
+    features = getattr(umath, "__cpu_features__", {})
+    return [f for f in dispatch if ("AVX512" in f or f == "X86_V4") and features.get(f)]
+
+
+@pytest.mark.skipif(
+    not _numpy_avx512(),
+    reason="numpy runs no AVX-512 code on this CPU: switched off, it would be the same run",
+)
+def test_every_optimiser_gives_the_same_bits_with_numpy_avx512_switched_off(
+    tmp_path: Path,
+) -> None:
+    # numpy picks its SIMD loops (pow, arctan2, sin, ...) by the CPU, and with AVX-512 they
+    # round differently; a result may not depend on which CPU a user has. Every optimiser,
+    # two seeds, each front re-measured and compared: once as numpy runs here, once as on a
+    # CPU without AVX-512. (np.power through `**` in the mutations once made 18 of the main
+    # job's 45 digests differ on such a machine.)
+    compare = (
+        "tune",
+        "--compare-algorithms",
+        "mopso:10,omopso:10,smpso:10,random:10",
+        "--seeds",
+        "0:2",
+        "--evaluations",
+        "40",
+        "--force",
+    )
+    results = []
+    for tag, disabled in (("native", None), ("no-avx512", " ".join(_numpy_avx512()))):
+        out = tmp_path / tag
+        env = {} if disabled is None else {"NPY_DISABLE_CPU_FEATURES": disabled}
+        _wpsim(*compare, "--out", str(out), cwd=tmp_path, env=env)
+        results.append(_results(json.loads((out / "compare-algorithms.json").read_text())))
+    assert results[0]["runs"]  # the comparison ran every optimiser
+    assert results[0] == results[1]
 
 
 def test_aggregate_of_one_log_gives_the_same_tables_three_times(tmp_path: Path) -> None:

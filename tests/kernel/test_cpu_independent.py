@@ -101,5 +101,9 @@ def test_fmath_gives_libm_bits() -> None:
     assert fmath.cos(a).tolist() == [math.cos(v) for v in a]
     assert fmath.sin(a).tolist() == [math.sin(v) for v in a]
     assert fmath.hypot(x, y).tolist() == [libm.hypot(p, q) for p, q in zip(x, y, strict=True)]
+    u = rng.uniform(0.0, 1.0, size=4000)
+    e = rng.uniform(0.0, 25.0, size=4000)
+    assert fmath.power(u, e).tolist() == [math.pow(p, q) for p, q in zip(u, e, strict=True)]
+    assert fmath.power(u, 1.0 / 21.0).tolist() == [math.pow(p, 1.0 / 21.0) for p in u]
     # shapes broadcast like numpy's
     assert fmath.arctan2(np.ones((2, 3)), 1.0).shape == (2, 3)

@@ -36,6 +36,12 @@ def _hypot(x, y, out):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True, nogil=True)
+def _pow(x, y, out):  # pragma: no cover (compiled)
+    for i in range(out.shape[0]):
+        out[i] = math.pow(x[i], y[i])
+
+
+@numba.njit(cache=True, nogil=True)
 def _cos(a, out):  # pragma: no cover (compiled)
     for i in range(out.shape[0]):
         out[i] = math.cos(a[i])
@@ -66,6 +72,15 @@ def hypot(x: object, y: object) -> F64:
     shape, (fx, fy) = _flat(x, y)
     out = np.empty(fx.shape[0])
     _hypot(fx, fy, out)
+    return out.reshape(shape)
+
+
+def power(x: object, y: object) -> F64:
+    """x ** y elementwise (libm's pow). numpy's ``**`` on float arrays runs its own SIMD pow on
+    a CPU with AVX-512, which rounds differently: the optimisers' mutations call this instead."""
+    shape, (fx, fy) = _flat(x, y)
+    out = np.empty(fx.shape[0])
+    _pow(fx, fy, out)
     return out.reshape(shape)
 
 

@@ -65,6 +65,7 @@ import numpy as np
 import numpy.typing as npt
 
 from wpsim._types import F64, I64, B
+from wpsim.kernel import fmath
 from wpsim.progress import Progress
 from wpsim.tune.indicators import non_dominated_mask
 
@@ -752,7 +753,7 @@ class OMOPSO(_CrowdingSwarm):
         uniform = X + (u - 0.5) * self.perturbation * span
         target = np.where(towards_upper, self._upper, self._lower)
         shrink = (1.0 - self._progress) ** self.perturbation
-        non_uniform = X + (target - X) * (1.0 - r**shrink)
+        non_uniform = X + (target - X) * (1.0 - fmath.power(r, shrink))
         mutated = np.where(part == 0, uniform, non_uniform)
         out = np.where(mutate & (part < 2), mutated, X)
         return np.clip(out, self._lower, self._upper)
@@ -806,9 +807,12 @@ class SMPSO(_CrowdingSwarm):
         d1 = (sub - self._lower) / span
         d2 = (self._upper - sub) / span
         low = u <= 0.5
-        val_low = 2.0 * u + (1.0 - 2.0 * u) * (1.0 - d1) ** eta1
-        val_high = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * (1.0 - d2) ** eta1
-        deltaq = np.where(low, val_low ** (1.0 / eta1) - 1.0, 1.0 - val_high ** (1.0 / eta1))
+        # powers through libm (fmath.power): numpy's ** rounds differently with AVX-512
+        val_low = 2.0 * u + (1.0 - 2.0 * u) * fmath.power(1.0 - d1, eta1)
+        val_high = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * fmath.power(1.0 - d2, eta1)
+        deltaq = np.where(
+            low, fmath.power(val_low, 1.0 / eta1) - 1.0, 1.0 - fmath.power(val_high, 1.0 / eta1)
+        )
         mutated = np.clip(sub + deltaq * span, self._lower, self._upper)
         out = X.copy()
         out[rows] = np.where(mutate, mutated, sub)
