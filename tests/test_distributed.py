@@ -259,6 +259,40 @@ def test_shard_directory_rules(tmp_path: Path, capsys: pytest.CaptureFixture[str
     )
 
 
+@pytest.mark.skipif(
+    not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+    reason="needs two cores to pin two workers",
+)
+def test_local_workers_are_pinned_to_a_core_each() -> None:
+    """Every thread of each worker process on a core of its own, the cores this process may
+    use; threads a task starts later inherit it."""
+    from distributed import Client
+
+    from wpsim.distributed import local_cluster
+
+    def affinity() -> list[list[int]]:
+        import threading as th
+
+        later: list[set[int]] = []  # a thread started after the pinning, from its inside
+        started = th.Thread(target=lambda: later.append(os.sched_getaffinity(0)))
+        started.start()
+        started.join()
+        cores = {tuple(sorted(os.sched_getaffinity(int(t)))) for t in os.listdir("/proc/self/task")}
+        cores.add(tuple(sorted(later[0])))
+        return [list(c) for c in sorted(cores)]
+
+    cluster = local_cluster(2)
+    try:
+        with Client(cluster, set_as_default=False) as client:
+            seen = client.run(affinity)
+    finally:
+        cluster.close()
+    assert all(len(c) == 1 and len(c[0]) == 1 for c in seen.values()), seen
+    cores = sorted(c[0][0] for c in seen.values())
+    assert len(set(cores)) == 2
+    assert set(cores) <= os.sched_getaffinity(0)
+
+
 # --------------------------------------------------------------------------- faults
 
 

@@ -62,6 +62,7 @@ __all__ = [
     "open_client",
     "parse_scheduler",
     "parse_workers",
+    "pin_workers",
     "probe_controllers",
     "run_tasks",
     "sweep_choice",
@@ -241,7 +242,9 @@ WORKER_ENVIRON = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THRE
 def local_cluster(n_workers: int, *, processes: bool = True, threads_per_worker: int = 1) -> Any:
     """A :class:`distributed.LocalCluster` as wpsim runs it: ``n_workers`` workers of
     ``threads_per_worker`` threads (processes, or threads of this one), the dashboard on a free
-    port, Dask's logs silent, :data:`WORKER_ENVIRON`, and :data:`ALLOWED_FAILURES`."""
+    port, Dask's logs silent, :data:`WORKER_ENVIRON`, :data:`ALLOWED_FAILURES`, and worker
+    processes pinned to a core each when there are as many of them as cores
+    (:func:`pin_workers`)."""
     import dask
     from distributed import LocalCluster
 
@@ -251,13 +254,56 @@ def local_cluster(n_workers: int, *, processes: bool = True, threads_per_worker:
         "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
     }
     with dask.config.set(settings):
-        return LocalCluster(
+        cluster = LocalCluster(
             n_workers=n_workers,
             threads_per_worker=threads_per_worker,
             processes=processes,
             dashboard_address=":0",  # a free port: several clusters may run at once
             silence_logs=logging.CRITICAL,
         )
+    if processes:
+        try:
+            pin_workers(cluster)
+        except BaseException:
+            cluster.close()
+            raise
+    return cluster
+
+
+def _pin_process(core: int) -> int:
+    """(In a worker process.) Every thread of this process on ``core`` alone; threads started
+    later (a task's simulation and log threads) inherit it."""
+    for tid in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError):  # a thread that has just ended
+            os.sched_setaffinity(int(tid), {core})
+    return core
+
+
+def pin_workers(cluster: Any) -> dict[str, int]:
+    """Pin the worker processes of a LocalCluster to one core each, in the order of their
+    names, when there are exactly as many workers as cores this process may use (Linux; else
+    nothing is pinned: with fewer workers, a worker's log threads use the cores left over, and
+    one worker pinned on 2 cores took 7.2 s against 4.8 s unpinned). Returns {address: core}.
+
+    Why: a logged sweep's threads (the kernel's, the log's, zstd's) cost more CPU per run when
+    they move between the cores than when they stay on one (the same in-process sweep: 0.63 ms
+    per run pinned to one core, 0.73 on two). ``bench/bench_distributed.py``'s 2-worker sweep
+    (10 704 runs in 12 shards, full trace; the 2-core VM, Zen 5), four runs each, alternating:
+    0.64-0.68 ms of worker CPU per run pinned against 0.70-0.74 unpinned, and 1.81-1.89 times
+    the sweep pinned to one core against 1.57-1.65. A worker that its nanny restarts after a
+    crash runs unpinned."""
+    from distributed import Client
+
+    if not hasattr(os, "sched_setaffinity") or not os.path.isdir("/proc/self/task"):
+        return {}
+    usable = sorted(os.sched_getaffinity(0))
+    with Client(cluster, set_as_default=False) as client:
+        workers = client.scheduler_info(n_workers=-1)["workers"]
+        if len(workers) != len(usable):
+            return {}
+        order = sorted(workers, key=lambda a: str(workers[a].get("name")))
+        pinned = zip(order, usable, strict=True)
+        return {a: client.run(_pin_process, core, workers=[a])[a] for a, core in pinned}
 
 
 def _first_line(exc: BaseException) -> str:
