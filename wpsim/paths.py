@@ -391,7 +391,7 @@ def check_reachable(polyline: Polyline, tolerance: float) -> None:
     within the waypoint tolerance d_T (mm, eq. 11) of the first, so the robot arrives at t = 0
     (a path shorter than d_T is one such; so is a file in metres read as mm)."""
     wp = polyline.waypoints
-    far = float(np.max(np.hypot(wp[:, 0] - wp[0, 0], wp[:, 1] - wp[0, 1])))
+    far = float(np.max(fmath.hypot(wp[:, 0] - wp[0, 0], wp[:, 1] - wp[0, 1])))
     if far <= tolerance:
         raise ValueError(
             f"path {polyline.name!r}: every waypoint lies within the tolerance d_T = "

@@ -107,3 +107,56 @@ def test_fmath_gives_libm_bits() -> None:
     assert fmath.power(u, 1.0 / 21.0).tolist() == [math.pow(p, 1.0 / 21.0) for p in u]
     # shapes broadcast like numpy's
     assert fmath.arctan2(np.ones((2, 3)), 1.0).shape == (2, 3)
+
+
+#: The powers in wpsim that are not numpy's: Python floats and ints (CPython's float ** is
+#: libm's pow, its int ** exact), with their file. Any other `**` with an exponent that is not
+#: an integer literal fails :func:`test_no_numpy_power_or_simd_function_in_the_package`.
+SCALAR_POWERS = {
+    ("tune/mopso.py", "(1.0 - t / horizon) ** 1.5"),  # iteration counts
+    ("tune/mopso.py", "(1.0 - self._progress) ** self.perturbation"),  # two floats
+    ("kernel/stages.py", "(-1) ** j"),  # Taylor coefficients, at import
+    ("kernel/stages.py", "a_max ** (2 * j)"),
+    ("paper.py", "10.0 ** (-3 * p)"),  # gain units, per gain
+    ("paper.py", "10.0**-k"),  # the spread's decades
+    ("report/sections/sensitivity.py", "10.0 ** (-3 * p)"),
+}
+
+
+def test_no_numpy_power_or_simd_function_in_the_package() -> None:
+    """On any CPU, what only a CPU with AVX-512 would show at run time: no numpy function of
+    :data:`SIMD_DEPENDENT` is named anywhere in wpsim (fmath has the libm ones), and every
+    `x ** y` has an integer literal exponent (numpy computes x ** 2 and x ** 3 exactly) or is
+    a known Python-scalar power (:data:`SCALAR_POWERS`): numpy's `**` on float arrays is its
+    SIMD pow, which once moved 18 of the main job's 45 digests on such a CPU."""
+    import ast
+    from pathlib import Path
+
+    import wpsim
+
+    root = Path(wpsim.__file__).parent
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        text = path.read_text()
+        for node in ast.walk(ast.parse(text)):
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in ("np", "numpy")
+                and node.attr in SIMD_DEPENDENT
+            ):
+                found.append(f"{rel}:{node.lineno}: np.{node.attr}")
+            if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
+                exp = node.right
+                if isinstance(exp, ast.UnaryOp) and isinstance(exp.op, ast.USub):
+                    exp = exp.operand
+                if isinstance(exp, ast.Constant) and isinstance(exp.value, int):
+                    continue
+                source = ast.get_source_segment(text, node)
+                if (rel, source) not in SCALAR_POWERS:
+                    found.append(f"{rel}:{node.lineno}: {source}")
+    assert not found, (
+        "CPU-dependent numpy maths (use wpsim.kernel.fmath, or add a Python-scalar power to "
+        f"SCALAR_POWERS): {found}"
+    )
