@@ -97,8 +97,9 @@ class Polyline:
         """The polyline mirrored (y → −y, first), rotated by ``angle`` rad and translated (mm)."""
         wp = self.waypoints * (np.array([1.0, -1.0]) if mirror else 1.0)
         c, s = math.cos(angle), math.sin(angle)
-        wp = wp @ np.array([[c, s], [-s, c]]) + np.asarray(offset, dtype=np.float64)
-        return Polyline(wp, name=self.name)
+        x, y = wp[:, 0], wp[:, 1]  # rotated elementwise: a matrix product would go to BLAS,
+        rotated = np.stack([x * c - y * s, x * s + y * c], axis=1)  # whose kernel is the CPU's
+        return Polyline(rotated + np.asarray(offset, dtype=np.float64), name=self.name)
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -109,6 +109,10 @@ def test_fmath_gives_libm_bits() -> None:
     assert fmath.arctan2(np.ones((2, 3)), 1.0).shape == (2, 3)
 
 
+#: numpy's calls into BLAS, whose kernels (and so the order of their sums) OpenBLAS picks by
+#: the CPU.
+BLAS = ("dot", "matmul", "inner", "vdot", "tensordot", "einsum", "linalg")
+
 #: The powers in wpsim that are not numpy's: Python floats and ints (CPython's float ** is
 #: libm's pow, its int ** exact), with their file. Any other `**` with an exponent that is not
 #: an integer literal fails :func:`test_no_numpy_power_or_simd_function_in_the_package`.
@@ -125,7 +129,8 @@ SCALAR_POWERS = {
 
 def test_no_numpy_power_or_simd_function_in_the_package() -> None:
     """On any CPU, what only a CPU with AVX-512 would show at run time: no numpy function of
-    :data:`SIMD_DEPENDENT` is named anywhere in wpsim (fmath has the libm ones), and every
+    :data:`SIMD_DEPENDENT` or :data:`BLAS` (nor ``@``) is named anywhere in wpsim (fmath has
+    the libm ones), and every
     `x ** y` has an integer literal exponent (numpy computes x ** 2 and x ** 3 exactly) or is
     a known Python-scalar power (:data:`SCALAR_POWERS`): numpy's `**` on float arrays is its
     SIMD pow, which once moved 18 of the main job's 45 digests on such a CPU."""
@@ -144,9 +149,11 @@ def test_no_numpy_power_or_simd_function_in_the_package() -> None:
                 isinstance(node, ast.Attribute)
                 and isinstance(node.value, ast.Name)
                 and node.value.id in ("np", "numpy")
-                and node.attr in SIMD_DEPENDENT
+                and node.attr in (*SIMD_DEPENDENT, *BLAS)
             ):
                 found.append(f"{rel}:{node.lineno}: np.{node.attr}")
+            if isinstance(node, ast.BinOp) and isinstance(node.op, ast.MatMult):
+                found.append(f"{rel}:{node.lineno}: @ (BLAS)")
             if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
                 exp = node.right
                 if isinstance(exp, ast.UnaryOp) and isinstance(exp.op, ast.USub):
