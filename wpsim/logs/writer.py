@@ -618,7 +618,6 @@ class SweepLog:
             library=f"wpsim {__version__}",
         )
         self._batches: set[int] = set()
-        self._runs_logged = 0
         self._started = False  # a batch has taken the time line's start
         self._finished = False
         self._worker = SerialWorker("wpsim-log", 4)
@@ -834,7 +833,6 @@ class SweepLog:
             )
         pose_every = max(1, round(1.0 / (self._pose_rate * dt))) if self._pose_rate > 0 else 0
         sink = BatchSink(self, batch, runs, dt, pose_every, None, kernel_legs)
-        self._runs_logged += runs.n
         with self._turn:
             self._queue.append(sink)
         sink._submit(lambda: sink._put("begin", runs.encoded(), controller, dt))
