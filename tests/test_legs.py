@@ -232,3 +232,30 @@ def test_row_ticks_equal_the_numpy_clock(seed: int, lanes: int, handovers: int) 
         assert np.array_equal(got, want)
         assert ta == tb
     assert np.array_equal(a, b)
+
+
+@given(
+    hst.lists(hst.lists(hst.integers(0, st.N_HIST - 1), min_size=0, max_size=300), max_size=12),
+    hst.integers(1, 4),
+)
+def test_leg_histograms_count_every_bin_in_order(legs_bins: list[list[int]], per_run: int) -> None:
+    """Each leg's (bin, count) pairs, in bin order, are numpy's unique counts of its samples,
+    whatever bins it holds (all 64 bits of a bitmap word, the first and the last bin)."""
+    from wpsim.legs import _lowest_bit
+
+    runs = [legs_bins[i : i + per_run] for i in range(0, len(legs_bins), per_run)]
+    bins = np.array([b for run in runs for leg in run for b in leg], dtype=np.uint16)
+    counts = np.array([sum(len(leg) for leg in run) for run in runs], dtype=np.int64)
+    n_legs = np.array([len(run) for run in runs], dtype=np.int64)
+    samples = np.array([len(leg) for run in runs for leg in run], dtype=np.int64)
+    sizes, out_bins, out_counts = leg_histograms(bins, counts, n_legs, samples)
+    at = 0
+    for k, leg in enumerate(b for run in runs for b in run):
+        want_bins, want_counts = np.unique(np.array(leg, dtype=np.int64), return_counts=True)
+        assert sizes[k] == want_bins.size
+        assert out_bins[at : at + sizes[k]].tolist() == (want_bins + st.HIST_BASE).tolist()
+        assert out_counts[at : at + sizes[k]].tolist() == want_counts.tolist()
+        at += sizes[k]
+    assert at == out_bins.size
+    for i in range(64):  # the lowest set bit of a word, for every bit
+        assert _lowest_bit(np.uint64((1 << 64) - (1 << i))) == i
