@@ -81,6 +81,10 @@ CHUNK_SIZE = 8 << 20
 #: 0.8x the compression speed of -1 (measured on the main job's random sweep log, 275 MB of
 #: chunks, CPU time on the project's 2-core VM).
 ZSTD_LEVEL = -7
+#: Mean message size, bytes, from which :meth:`McapWriter.add_messages` copies each message
+#: with a slice instead of masking all bodies in at once: for 263 messages of ~10 kB (a tick's
+#: poses of 256 robots) 0.19 ms against 0.72 ms; for small ones the mask is the faster.
+_SLICED_BYTES = 1024
 #: Threads compressing chunks (file writes stay on one thread, in order).
 COMPRESS_THREADS = 2
 
@@ -549,11 +553,19 @@ class McapWriter:
             body = data[offsets[pos] : offsets[end]]
             out = np.empty(int(sizes[pos:end].sum()), np.uint8)
             starts = np.concatenate([[0], np.cumsum(sizes[pos:end])[:-1]])
-            hidx = (starts[:, None] + np.arange(MESSAGE_HEADER_SIZE)[None, :]).reshape(-1)
-            out[hidx] = head.view(np.uint8)
-            mask = np.ones(out.shape[0], bool)
-            mask[hidx] = False
-            out[mask] = body
+            if body.shape[0] >= _SLICED_BYTES * k:  # large messages (a tick's poses): a slice each
+                heads = head.view(np.uint8).reshape(k, MESSAGE_HEADER_SIZE)
+                at = (starts + MESSAGE_HEADER_SIZE).tolist()
+                cut = (offsets[pos : end + 1] - offsets[pos]).tolist()
+                for i, s in enumerate(starts.tolist()):
+                    out[s : at[i]] = heads[i]
+                    out[at[i] : at[i] + cut[i + 1] - cut[i]] = body[cut[i] : cut[i + 1]]
+            else:  # many small ones (runs, metrics): headers scattered, then the bodies masked in
+                hidx = (starts[:, None] + np.arange(MESSAGE_HEADER_SIZE)[None, :]).reshape(-1)
+                out[hidx] = head.view(np.uint8)
+                mask = np.ones(out.shape[0], bool)
+                mask[hidx] = False
+                out[mask] = body
             entries = np.stack([times[pos:end], chunk.size + starts], axis=1).astype(np.uint64)
             chunk.index.setdefault(channel_id, []).append(entries)
             chunk.parts.append(memoryview(out))
