@@ -290,7 +290,7 @@ def pin_workers(cluster: Any) -> dict[str, int]:
     per run pinned to one core, 0.73 on two). ``bench/bench_distributed.py``'s 2-worker sweep
     (10 704 runs in 12 shards, full trace; the 2-core VM, Zen 5): 0.64-0.68 ms of worker CPU
     per run pinned against 0.70-0.74 unpinned, and 1.58-1.89 times the sweep pinned to one core
-    (11 runs, median 1.77) against 1.57-1.65 (5 runs). A worker that its nanny restarts after a
+    (12 runs, median 1.77) against 1.57-1.65 (5 runs). A worker that its nanny restarts after a
     crash runs unpinned."""
     from distributed import Client
 
