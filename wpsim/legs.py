@@ -342,8 +342,7 @@ N_WORDS = -(-N_HIST // 64)
 #: different for every i < 64, so they index i (:func:`_lowest_bit`).
 _DEBRUIJN = 0x03F79D71B4CB0A89
 _BIT_OF = np.zeros(64, np.int64)
-for _i in range(64):
-    _BIT_OF[(((1 << _i) * _DEBRUIJN) % (1 << 64)) >> 58] = _i
+_BIT_OF[[(((1 << i) * _DEBRUIJN) % (1 << 64)) >> 58 for i in range(64)]] = np.arange(64)
 
 
 @numba.njit(inline="always")
