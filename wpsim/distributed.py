@@ -280,8 +280,8 @@ def _pin_process(core: int) -> int:
 
 
 def pin_workers(cluster: Any) -> dict[str, int]:
-    """Pin the worker processes of a LocalCluster to one core each, in the order of their
-    names, when there are exactly as many workers as cores this process may use (Linux; else
+    """Pin the worker processes of a LocalCluster to one core each (in address order), when
+    there are exactly as many workers as cores this process may use (Linux; else
     nothing is pinned: with fewer workers, a worker's log threads use the cores left over, and
     one worker pinned on 2 cores took 7.2 s against 4.8 s unpinned). Returns {address: core}.
 
@@ -301,8 +301,7 @@ def pin_workers(cluster: Any) -> dict[str, int]:
         workers = client.scheduler_info(n_workers=-1)["workers"]
         if len(workers) != len(usable):
             return {}
-        order = sorted(workers, key=lambda a: str(workers[a].get("name")))
-        pinned = zip(order, usable, strict=True)
+        pinned = zip(sorted(workers), usable, strict=True)
         return {a: client.run(_pin_process, core, workers=[a])[a] for a, core in pinned}
 
 
