@@ -227,7 +227,8 @@ def _damaged_messages(data: bytes, rng: np.random.Generator, tmp: Path) -> bytes
             del msgs[i]
             continue
         else:
-            meta = [(n, {**v, "log_format": str(rng.choice(["1", "2", "x"]))}) for n, v in meta]
+            version = str(rng.choice(["1", "2", "3", "x"]))
+            meta = [(n, {**v, "log_format": version}) for n, v in meta]
         msgs[i] = (cid, t, bytes(p))
     path = tmp / "damaged.mcap"
     _rewrite(path, schemas, channels, meta, msgs)

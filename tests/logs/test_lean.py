@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
+from hypothesis import given
+from hypothesis import strategies as hst
 
 from tests.trace_reference import turn_table_from_trace, waypoint_segments
 from wpsim import analysis, controllers
@@ -390,6 +392,92 @@ def test_hand_written_codecs_follow_the_descriptor() -> None:
     back = schemas.decode_legs(data, 0, len(data))
     assert back["extra.safety"].tolist() == [1.5] * 3
     assert dataclasses.is_dataclass(schemas.LEG_SUMMARIES)
+
+
+def _leg_columns(n: int) -> dict[str, np.ndarray]:
+    return {
+        name: np.arange(n, dtype=np.float64 if dtype == "<f8" else np.uint32)
+        for name, dtype in schemas.LEG_FIELDS.items()
+    }
+
+
+@given(
+    hst.lists(
+        hst.lists(hst.tuples(hst.integers(0, 2**32 - 1), hst.integers(0, 2**32 - 1)), max_size=40),
+        max_size=8,
+    ),
+    hst.booleans(),
+)
+def test_leg_histograms_are_varints_that_decode_to_the_same_pairs(
+    legs: list[list[tuple[int, int]]], ascending: bool
+) -> None:
+    """Any (bin, count) pairs, uint32 each, in bin order within a leg (what the writer gives)
+    or not, come back from a LegSummaries message as they went in; the official protobuf class
+    reads the same pairs from its varint fields (each leg's bins from its steps); and a pair in
+    bin order costs a byte per step below 128."""
+    if ascending:
+        legs = [sorted(dict(pairs).items()) for pairs in legs]
+    sizes = np.array([len(p) for p in legs], np.int64)
+    flat = [pair for pairs in legs for pair in pairs]
+    bins = np.array([b for b, _ in flat], np.int64)
+    counts = np.array([c for _, c in flat], np.int64)
+    data = schemas.encode_legs(_leg_columns(len(legs)), sizes, bins, counts)
+    back = schemas.decode_legs(data, 0, len(data))
+    assert back["hist_size"].tolist() == sizes.tolist()
+    assert back["hist_bin"].tolist() == bins.tolist()
+    assert back["hist_count"].tolist() == counts.tolist()
+    msg = _legs_class().FromString(data)
+    steps, i, official = list(msg.hist_bin_step), 0, []
+    for n in msg.hist_size:
+        official += [int(v) % 2**32 for v in np.cumsum(steps[i : i + n], dtype=np.uint64)]
+        i += n
+    assert official == bins.tolist()
+    assert list(msg.hist_count) == counts.tolist()
+
+
+def test_leg_histograms_in_bin_order_take_a_byte_a_step() -> None:
+    """The writer's bins ascend within a leg: bins 1 apart, counts below 128, take two bytes a
+    pair (fixed32 took eight), whatever the bins' size."""
+    sizes = np.array([1000], np.int64)
+    bins = 260_000 + np.arange(1000)
+    counts = np.ones(1000, np.int64)
+    empty = len(schemas.encode_legs(_leg_columns(1), np.array([0]), bins[:0], counts[:0]))
+    data = schemas.encode_legs(_leg_columns(1), sizes, bins, counts)
+    assert len(data) - empty < 2 * 1000 + 16
+
+
+@pytest.mark.parametrize(
+    ("steps", "message"),
+    [
+        (b"\x80", "does not decode"),  # a varint that runs past its field
+        (b"\xff\xff\xff\xff\x10", "does not decode"),  # 2^32: over uint32
+        (b"\x80\x80\x80\x80\x80\x01", "does not decode"),  # six bytes long
+        (b"\x01\x02", "do not add up"),  # two bins where the sizes say one
+    ],
+)
+def test_damaged_leg_histograms_are_refused(steps: bytes, message: str) -> None:
+    """A LegSummaries message whose bin steps do not decode as uint32 varints, or are not as
+    many as its sizes say, raises TraceBlockError naming it, never garbage or a crash."""
+    from wpsim.logs import protobuf as pb
+
+    fields = {f.name: f.number for f in schemas.LEG_SUMMARIES.fields}
+    data = schemas.encode_legs(_leg_columns(1), np.array([1]), np.array([5]), np.array([1]))
+    msg = _legs_class().FromString(data)
+    msg.ClearField("hist_bin_step")
+    head = msg.SerializeToString()
+    damaged = head + pb.tag(fields["hist_bin_step"], pb.WIRE_LEN) + pb.varint(len(steps)) + steps
+    with pytest.raises(schemas.TraceBlockError, match=message):
+        schemas.decode_legs(damaged, 0, len(damaged))
+
+
+def _legs_class() -> type:
+    """The official protobuf class of wpsim.LegSummaries, from the compiled descriptor."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for f in descriptor_pb2.FileDescriptorSet.FromString(schemas.WPSIM_DESCRIPTOR_SET).file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName("wpsim.LegSummaries"))
 
 
 def test_other_robot_models_store_every_column(tmp_path: Path) -> None:

@@ -23,7 +23,7 @@ from hypothesis.extra import numpy as hnp
 from tests.logs.conftest import TRACE_FLOATS, run_info, write_hand_log
 from tests.trace_reference import recompute_metrics
 from wpsim import controllers, metrics, paths
-from wpsim.logs import TRACE_SCHEMA, open_log
+from wpsim.logs import LOG_FORMAT, TRACE_SCHEMA, open_log
 from wpsim.metrics import METRIC_COLUMNS, RunMetrics
 from wpsim.sim import TRACE_FIELDS, simulate
 
@@ -220,7 +220,7 @@ def test_file_follows_the_mcap_spec(small_log: str) -> None:
         assert n == summary.statistics.message_count
         meta = list(reader.iter_metadata())
         assert [m.name for m in meta] == ["wpsim", "wpsim.runs"]
-        assert meta[0].metadata["log_format"] == "2"
+        assert meta[0].metadata["log_format"] == str(LOG_FORMAT)
         assert meta[0].metadata["trace"] == "full"
     # the streaming (non-seeking) reader reads the same messages
     with open(small_log, "rb") as fh:
@@ -284,7 +284,8 @@ def test_official_protobuf_decoder_reads_every_channel(small_log: str) -> None:
 
     log = open_log(small_log)
     trace = log.trace().select("run", "step", "x", "waypoint").collect()
-    legs = log.legs().table
+    all_legs = log.legs()
+    legs = all_legs.table
     seen = set()
     rows = 0
     n_legs = 0
@@ -307,7 +308,16 @@ def test_official_protobuf_decoder_reads_every_channel(small_log: str) -> None:
                 part = legs.slice(n_legs, len(obj.run))
                 assert list(obj.run) == part["run"].to_list()
                 assert list(obj.sum_abs_cross_track) == part["sum_abs_cross_track"].to_list()
-                assert sum(obj.hist_size) == len(obj.hist_bin)
+                # the bins as varint steps within each leg, the counts as varints
+                steps = list(obj.hist_bin_step)
+                assert sum(obj.hist_size) == len(steps) == len(obj.hist_count)
+                bins, i = [], 0
+                for n in obj.hist_size:
+                    bins += np.cumsum(steps[i : i + n], dtype=np.int64).tolist()
+                    i += n
+                lo = int(part["hist_start"][0])
+                assert bins == all_legs.hist_bin[lo : lo + len(bins)].tolist()
+                assert list(obj.hist_count) == all_legs.hist_count[lo : lo + len(bins)].tolist()
                 n_legs += len(obj.run)
             elif schema.name == "wpsim.RunInfo":
                 row = log.runs.filter(pl.col("run") == obj.run).row(0, named=True)

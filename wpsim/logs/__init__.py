@@ -1,6 +1,6 @@
 """MCAP logs of sweeps: writing (:class:`SweepLog`) and reading into polars (:func:`open_log`).
 
-File layout (log format 2; all channels protobuf, schemas in the file as FileDescriptorSets: see
+File layout (log format 3; all channels protobuf, schemas in the file as FileDescriptorSets: see
 ``wpsim/logs/wpsim.proto`` and :mod:`wpsim.logs.foxglove`):
 
 - Metadata record ``wpsim``: the sweep's configuration (TOML and JSON), robot, settings, wpsim

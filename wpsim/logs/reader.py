@@ -196,7 +196,8 @@ def _format_version(mf: McapFile) -> dict[str, str]:
     if version is not None and version != str(schemas.LOG_FORMAT):
         raise LogError(
             f"{mf.path}: a wpsim log of format {version!r}; this wpsim reads format "
-            f"{schemas.LOG_FORMAT} only (a log from another wpsim version?)"
+            f"{schemas.LOG_FORMAT} only (a log from another wpsim version?): run its sweep "
+            f"again to rewrite it"
         )
     return metadata
 

@@ -24,14 +24,17 @@ to store than to replay); a decimated trace (every k-th step) also stores x_e an
 heading vector cannot be replayed across the steps left out. Any other model stores every
 column it is given.
 
-Log format 2: the ``wpsim`` Metadata record's ``log_format`` key. Logs of format 1 (no key: the
-full 13-column trace, before per-leg summaries) are refused with a one-line message.
+Log format 3: the ``wpsim`` Metadata record's ``log_format`` key. Logs of other formats are
+refused with a one-line message: format 1 (no key: the full 13-column trace, before per-leg
+summaries) and format 2 (the legs' histograms as fixed32, four times the bytes of format 3's
+varints).
 """
 
 from __future__ import annotations
 
 import functools
 import os
+import threading
 from importlib import resources
 
 import numpy as np
@@ -48,7 +51,7 @@ TOPIC_METRICS = "/wpsim/metrics"
 TOPIC_LEGS = "/wpsim/legs"
 
 #: The log format this wpsim writes and reads (the ``log_format`` metadata key).
-LOG_FORMAT = 2
+LOG_FORMAT = 3
 #: Where the schema and its compiled descriptor live (package data).
 PROTO_FILE = "wpsim.proto"
 DESCRIPTOR_FILE = "wpsim.desc"
@@ -328,6 +331,19 @@ LEG_FIELDS: dict[str, str] = {
 _LEG_NUMBERS = {f.name: f.number for f in LEG_SUMMARIES.fields}
 
 
+_SCRATCH = threading.local()
+
+
+def _varint_buffer(size: int) -> np.ndarray:
+    """This thread's scratch buffer for :func:`encode_legs`' varints, at least ``size`` bytes
+    (kept: a fresh one per message would cost a page fault per 4 KiB)."""
+    held = getattr(_SCRATCH, "varints", None)
+    if held is None or held.shape[0] < size:
+        held = np.empty(max(size, 1 << 16), np.uint8)
+        _SCRATCH.varints = held
+    return held
+
+
 def encode_legs(
     columns: dict[str, np.ndarray],
     hist_size: np.ndarray,
@@ -343,9 +359,17 @@ def encode_legs(
         arr = np.ascontiguousarray(columns[name], dtype=dtype)
         out += pb.field_packed(_LEG_NUMBERS[name], arr)
     out += pb.field_varint(_LEG_NUMBERS["hist_bits"], HIST_BITS)
-    for name, arr in (("hist_size", hist_size), ("hist_bin", hist_bin), ("hist_count", hist_count)):
-        a = np.ascontiguousarray(arr, dtype="<u4")
-        out += pb.field_packed(_LEG_NUMBERS[name], a)
+    sizes = np.ascontiguousarray(hist_size, dtype=np.int64)
+    out += pb.field_packed(_LEG_NUMBERS["hist_size"], sizes.astype("<u4"))
+    bins = np.ascontiguousarray(hist_bin, dtype=np.int64)
+    counts = np.ascontiguousarray(hist_count, dtype=np.int64)
+    if bins.shape != counts.shape or bins.shape[0] != int(sizes.sum()):
+        raise ValueError("the histograms' bins and counts do not add up to their sizes")
+    varints = _varint_buffer(codec.VARINT_MAX * 2 * bins.shape[0])
+    n_bins, n_counts = codec.encode_hist(sizes, bins, counts, varints)
+    for name, lo, hi in (("hist_bin_step", 0, n_bins), ("hist_count", n_bins, n_bins + n_counts)):
+        out += _framed(_LEG_NUMBERS[name], hi - lo)
+        out += varints[lo:hi].data  # (a memoryview: ndarray would take + as its own)
     for name, values in (extra or {}).items():
         v = np.ascontiguousarray(values, dtype="<f8")
         sub = pb.field_string(1, name) + pb.field_packed(2, v)
@@ -361,10 +385,16 @@ def decode_legs(buf: bytes | memoryview, start: int, end: int) -> dict[str, np.n
     by_number = {num: name for name, num in _LEG_NUMBERS.items()}
     dtypes = {**LEG_FIELDS, "hist_size": "<u4", "hist_bin": "<u4", "hist_count": "<u4"}
     out: dict[str, np.ndarray] = {}
+    varints: dict[str, tuple[int, int]] = {}
     try:
         for number, wire, value, pos in pb.iter_fields(buf, start, end):
             name = by_number.get(number)
             if name is None:
+                continue
+            if name in ("hist_bin_step", "hist_count"):
+                if wire != pb.WIRE_LEN or name in varints:
+                    raise TraceBlockError(f"{name} is malformed")
+                varints[name] = (pos, pos + value)
                 continue
             if name == "hist_bits":
                 if wire != pb.WIRE_VARINT:
@@ -392,17 +422,27 @@ def decode_legs(buf: bytes | memoryview, start: int, end: int) -> dict[str, np.n
             out[name] = np.frombuffer(buf, dtype, value // dtype.itemsize, pos)
     except (pb.ProtobufError, UnicodeDecodeError) as exc:
         raise TraceBlockError(str(exc)) from None
-    missing = [n for n in (*LEG_FIELDS, "hist_size", "hist_bin", "hist_count") if n not in out]
+    missing = [n for n in (*LEG_FIELDS, "hist_size") if n not in out]
     for name in missing:
         out[name] = np.empty(0, dtypes[name])
+    data = np.frombuffer(buf, np.uint8)
+    sizes = out["hist_size"].astype(np.int64)
+    total = int(sizes.sum())
+    for field, name in (("hist_bin_step", "hist_bin"), ("hist_count", "hist_count")):
+        lo, hi = varints.get(field, (0, 0))
+        values = np.empty(total, np.uint32)
+        got = codec.decode_varints(data, lo, hi, values)
+        if got == -1:
+            raise TraceBlockError(f"{field} does not decode as uint32 varints")
+        if got != total:
+            raise TraceBlockError("its histograms do not add up")
+        out[name] = values
+    codec.undo_steps(sizes, out["hist_bin"])
     n = out["run"].size
     per_leg = [k for k in (*LEG_FIELDS, "hist_size") if out[k].size != n]
     per_leg += [k for k in out if k.startswith("extra.") and out[k].size != n]
     if per_leg:
         raise TraceBlockError(f"its columns have unequal lengths ({', '.join(per_leg)})")
-    total = int(out["hist_size"].sum(dtype=np.uint64))
-    if out["hist_bin"].size != total or out["hist_count"].size != total:
-        raise TraceBlockError("its histograms do not add up")
     if "hist_bits" not in out:
         out["hist_bits"] = np.array(HIST_BITS)
     return out

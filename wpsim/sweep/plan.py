@@ -485,7 +485,7 @@ SIM_S_PER_STEP = 1.7e-8
 TRACE_S_PER_STEP = 5.7e-8
 POSE_S_PER_SAMPLE = 1.75e-7
 #: The simulator's threads in a batch, in this process and in a task on a Dask worker: 1, one
-#: kernel clock for the log's time line (log format 2: a run's samples are at its start tick
+#: kernel clock for the log's time line (since log format 2: a run's samples are at its start tick
 #: plus i·dt, the start tick being the kernel tick at which it took a lane; with 2 kernel
 #: threads that tick would depend on how the threads interleave, and a run's ``log_start``
 #: with it). The other core compresses in this process; on a cluster each worker is one core.

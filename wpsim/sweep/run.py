@@ -321,7 +321,7 @@ def run_sweep(
     choice = distributed.sweep_choice(
         engine,
         sharded=True,
-        logged=True,  # log format 2: every sweep logs its legs from the rows, on one thread
+        logged=True,  # since log format 2: every sweep logs its legs from the rows, on one thread
         in_process_seconds=in_process_seconds(config),
     )
     return _run_sharded(config, out, plan, md, progress, overwrite_partial, choice)
