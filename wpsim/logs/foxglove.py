@@ -19,18 +19,19 @@ The messages are encoded by hand, against those schemas' field numbers (checked 
 with the fields a planar robot can make non-zero (position x, y; orientation z, w), always
 present, and without the three that are always zero (position z, orientation x, y), which proto3
 readers take as 0 (the official encoder leaves them out too). So each pose has the same 42-byte
-layout (69 with the zeros: 39 % fewer bytes to compress and write) and a whole message is built
-with numpy from a structured array, without a Python loop (the official classes build one Python
-object per pose).
+layout (69 with the zeros: 39 % fewer bytes to compress and write), and a hand-over's messages
+are built in one compiled pass into one buffer (the official classes build one Python object per
+pose).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 
-from wpsim.kernel import fmath
 from wpsim.logs import protobuf as pb
 
 POSES_IN_FRAME = "foxglove.PosesInFrame"
@@ -117,15 +118,77 @@ def _pose_template(n: int) -> np.ndarray:
     return rec
 
 
+@numba.njit(cache=True, nogil=True)
+def _put_varint(out, p, value):  # pragma: no cover (compiled)
+    """The varint of ``value`` >= 0 at ``out[p]``; returns the position after it."""
+    while value >= 0x80:
+        out[p] = np.uint8((value & 0x7F) | 0x80)
+        value >>= 7
+        p += 1
+    out[p] = np.uint8(value)
+    return p + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _copy(src, lo, n, out, p):  # pragma: no cover (compiled)
+    """``src[lo:lo + n]`` into ``out`` at ``p``; returns ``p + n``. Unsigned indices, so that
+    numba adds no wraparound test and LLVM vectorises the loop: 0.35 ns per pose's 42 bytes,
+    against 18 with int64 indices and 11 for a slice assignment (numba 0.68)."""
+    s = np.uint64(lo)
+    d = np.uint64(p)
+    for k in range(np.uint64(n)):
+        out[d + k] = src[s + k]
+    return p + n
+
+
+@numba.njit(cache=True, nogil=True)
+def _pose_messages(  # pragma: no cover (compiled)
+    t_ns, cuts, x_mm, y_mm, heading, frame, rec, rec_bytes, out, offsets
+):
+    """Message j of the poses ``cuts[j]:cuts[j + 1]`` at ``t_ns[j]`` into ``out`` from
+    ``offsets[j]``: header (timestamp, frame) and the poses, each filled into ``rec`` (the
+    template, whose bytes are ``rec_bytes``) first, in metres and with the heading's
+    quaternion (libm's sin and cos, as :mod:`wpsim.kernel.fmath`). Returns the bytes used."""
+    for i in range(x_mm.shape[0]):
+        r = rec[i]
+        r.x = x_mm[i] * MM
+        r.y = y_mm[i] * MM
+        half = 0.5 * heading[i]
+        r.qz = math.sin(half)
+        r.qw = math.cos(half)
+    size = rec.itemsize
+    p = 0
+    for j in range(t_ns.shape[0]):
+        offsets[j] = p
+        sec = t_ns[j] // 1_000_000_000
+        nsec = t_ns[j] - sec * 1_000_000_000
+        out[p] = np.uint8((1 << 3) | pb.WIRE_LEN)  # PosesInFrame.timestamp = 1
+        q = _put_varint(out, p + 3, sec)  # Timestamp.seconds = 1 after its tag
+        out[p + 2] = np.uint8((1 << 3) | pb.WIRE_VARINT)
+        out[q] = np.uint8((2 << 3) | pb.WIRE_VARINT)  # Timestamp.nanos = 2
+        q = _put_varint(out, q + 1, nsec)
+        out[p + 1] = np.uint8(q - p - 2)  # (at most 17 bytes: a one-byte length)
+        p = q
+        out[p] = np.uint8((2 << 3) | pb.WIRE_LEN)  # PosesInFrame.frame_id = 2
+        out[p + 1] = np.uint8(frame.shape[0])
+        p += 2
+        p = _copy(frame, 0, frame.shape[0], out, p)
+        p = _copy(rec_bytes, cuts[j] * size, (cuts[j + 1] - cuts[j]) * size, out, p)
+    offsets[t_ns.shape[0]] = p
+    return p
+
+
 class PoseEncoder:
     """Builds ``foxglove.PosesInFrame`` messages of up to ``capacity`` robots, reusing a buffer."""
 
     def __init__(self, capacity: int) -> None:
         self._rec = _pose_template(max(int(capacity), 1))
+        self._out = np.empty(0, np.uint8)
 
     def encode(self, t_ns: int, x_mm: np.ndarray, y_mm: np.ndarray, heading: np.ndarray) -> bytes:
         """One message: poses at (x, y) mm, heading rad (about +z), converted to metres."""
-        return self.encode_many([t_ns], np.array([0, x_mm.shape[0]]), x_mm, y_mm, heading)[0]
+        one = self.encode_many([t_ns], np.array([0, x_mm.shape[0]]), x_mm, y_mm, heading)
+        return one[0]
 
     def encode_many(
         self,
@@ -134,26 +197,41 @@ class PoseEncoder:
         x_mm: np.ndarray,
         y_mm: np.ndarray,
         heading: np.ndarray,
-    ) -> list[bytes]:
-        """Several messages at once: message j holds the poses ``cuts[j]:cuts[j + 1]`` of the
-        (R,) arrays, at log time ``t_ns[j]`` (one numpy pass for all of them)."""
+    ) -> pb.Ragged:
+        """Several messages at once, in one buffer (valid until the next call): message j
+        holds the poses ``cuts[j]:cuts[j + 1]`` of the (R,) arrays, at log time ``t_ns[j]``
+        (one compiled pass for all of them: measured in a ``--trace none`` sweep, 16 µs a
+        run on the log's thread with numpy and a bytes object per message, 4 µs with this)."""
         n = x_mm.shape[0]
         if n > self._rec.shape[0]:
             self._rec = _pose_template(n)
+        times = np.asarray(t_ns, dtype=np.int64)
+        if times.shape[0] and int(times.min()) < 0:
+            raise ValueError("pose messages before the log's time 0")
+        need = n * _POSE_DTYPE.itemsize + times.shape[0] * (_HEADER_MAX + len(_FRAME_BYTES))
+        if self._out.shape[0] < need:
+            self._out = np.empty(max(need, 2 * self._out.shape[0]), np.uint8)
+        offsets = np.empty(times.shape[0] + 1, np.int64)
         rec = self._rec[:n]
-        rec["x"] = x_mm * MM
-        rec["y"] = y_mm * MM
-        half = 0.5 * heading
-        with np.errstate(invalid="ignore"):  # a non-finite heading gives a NaN quaternion
-            rec["qz"] = fmath.sin(half)
-            rec["qw"] = fmath.cos(half)
-        data = rec.tobytes()
-        size = _POSE_DTYPE.itemsize
-        frame = pb.field_string(2, FRAME)
-        return [
-            _timestamp(1, t) + frame + data[int(lo) * size : int(hi) * size]
-            for t, lo, hi in zip(t_ns, cuts[:-1], cuts[1:], strict=True)
-        ]
+        used = _pose_messages(
+            times,
+            np.ascontiguousarray(cuts, dtype=np.int64),
+            np.ascontiguousarray(x_mm, dtype=np.float64),
+            np.ascontiguousarray(y_mm, dtype=np.float64),
+            np.ascontiguousarray(heading, dtype=np.float64),
+            _FRAME_BYTES,
+            rec,
+            rec.view(np.uint8),
+            self._out,
+            offsets,
+        )
+        return pb.Ragged(self._out[:used], offsets)
+
+
+_FRAME_BYTES = np.frombuffer(FRAME.encode(), np.uint8)
+#: The longest header of a pose message: timestamp (tag, length, two tagged varints of at most
+#: 10 and 5 bytes), frame_id's tag and length.
+_HEADER_MAX = 2 + 11 + 6 + 2
 
 
 _POINT_DTYPE = np.dtype(

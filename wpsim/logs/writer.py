@@ -759,11 +759,9 @@ class SweepLog:
         elif kind == "poses":
             _, ticks, cuts, x, y, h = op
             times = [max(sink._time(t), self._last) for t in ticks]
-            data = sink._poses.encode_many(times, cuts, x, y, h)  # type: ignore[union-attr]
+            messages = sink._poses.encode_many(times, cuts, x, y, h)  # type: ignore[union-attr]
             # one call for the hand-over's messages: the records of as many _emit calls, without
             # the ~4 us of Python each one cost (a message per pose tick)
-            lengths = np.fromiter(map(len, data), np.int64, len(data))
-            messages = pb.Ragged.of(np.frombuffer(b"".join(data), np.uint8), lengths)
             self._emit_many(sink._pose_channel, np.asarray(times, np.int64), messages)  # type: ignore[arg-type]
             sink._buffered -= 24 * x.size
         elif kind == "metrics":
