@@ -435,11 +435,12 @@ _SCRATCH = threading.local()
 
 def _buffers(total: int) -> tuple[np.ndarray, ...]:
     """This thread's scratch arrays of :func:`_histograms` (the dense histogram, its bitmap,
-    room for ``total`` pairs), grown as needed and kept (fresh arrays of a hand-over's size
-    cost a page fault per 4 KiB: several ns a sample)."""
+    room for ``total`` pairs), grown as needed, by half again, and kept. Fresh arrays cost a
+    page fault per 4 KiB: grown to each new largest hand-over, they took ~10 ms of CPU a time
+    (13-24 ns a sample against 3.1-3.5 for the other calls, in a 4 000-run sweep)."""
     held = getattr(_SCRATCH, "buffers", None)
     if held is None or held[2].shape[0] < total:
-        n = max(total, 0 if held is None else held[2].shape[0])
+        n = max(total + total // 2, 0 if held is None else held[2].shape[0])
         held = (
             np.zeros(N_HIST, np.int32),
             np.zeros(N_WORDS, np.uint64),
