@@ -35,6 +35,7 @@ import numba
 import numpy as np
 
 from wpsim.kernel import stages as st
+from wpsim.logs import protobuf as pb
 
 U8 = np.uint8
 
@@ -248,21 +249,10 @@ def encode_hist(sizes, bins, counts, out):
             d = np.uint32(v - prev)
             prev = v
             i += 1
-            while d >= np.uint32(0x80):
-                out[p] = U8((d & np.uint32(0x7F)) | np.uint32(0x80))
-                d = np.uint32(d >> np.uint32(7))
-                p += 1
-            out[p] = U8(d)
-            p += 1
+            p = pb.put_varint(out, p, d)
     n_bins = p
     for j in range(counts.shape[0]):
-        d = np.uint32(counts[j])
-        while d >= np.uint32(0x80):
-            out[p] = U8((d & np.uint32(0x7F)) | np.uint32(0x80))
-            d = np.uint32(d >> np.uint32(7))
-            p += 1
-        out[p] = U8(d)
-        p += 1
+        p = pb.put_varint(out, p, np.uint32(counts[j]))
     return n_bins, p - n_bins
 
 

@@ -119,17 +119,6 @@ def _pose_template(n: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _put_varint(out, p, value):  # pragma: no cover (compiled)
-    """The varint of ``value`` >= 0 at ``out[p]``; returns the position after it."""
-    while value >= 0x80:
-        out[p] = np.uint8((value & 0x7F) | 0x80)
-        value >>= 7
-        p += 1
-    out[p] = np.uint8(value)
-    return p + 1
-
-
-@numba.njit(cache=True, nogil=True)
 def _copy(src, lo, n, out, p):  # pragma: no cover (compiled)
     """``src[lo:lo + n]`` into ``out`` at ``p``; returns ``p + n``. Unsigned indices, so that
     numba adds no wraparound test and LLVM vectorises the loop: 0.35 ns per pose's 42 bytes,
@@ -163,10 +152,10 @@ def _pose_messages(  # pragma: no cover (compiled)
         sec = t_ns[j] // 1_000_000_000
         nsec = t_ns[j] - sec * 1_000_000_000
         out[p] = np.uint8((1 << 3) | pb.WIRE_LEN)  # PosesInFrame.timestamp = 1
-        q = _put_varint(out, p + 3, sec)  # Timestamp.seconds = 1 after its tag
+        q = pb.put_varint(out, p + 3, sec)  # Timestamp.seconds = 1 after its tag
         out[p + 2] = np.uint8((1 << 3) | pb.WIRE_VARINT)
         out[q] = np.uint8((2 << 3) | pb.WIRE_VARINT)  # Timestamp.nanos = 2
-        q = _put_varint(out, q + 1, nsec)
+        q = pb.put_varint(out, q + 1, nsec)
         out[p + 1] = np.uint8(q - p - 2)  # (at most 17 bytes: a one-byte length)
         p = q
         out[p] = np.uint8((2 << 3) | pb.WIRE_LEN)  # PosesInFrame.frame_id = 2

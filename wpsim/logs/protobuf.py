@@ -23,6 +23,7 @@ import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 WIRE_VARINT = 0
@@ -465,8 +466,9 @@ class Ragged:
         of ``table`` (N, W, ...), as bytes."""
         table = np.ascontiguousarray(table)
         n, w = table.shape[:2]
-        item = table.dtype.itemsize * int(np.prod(table.shape[2:], dtype=np.int64))
-        flat = table.reshape(n, w, -1).view(np.uint8).reshape(n, w * item)
+        per = int(np.prod(table.shape[2:], dtype=np.int64))
+        item = table.dtype.itemsize * per
+        flat = table.reshape(n * w * per).view(np.uint8).reshape(n, w * item)
         keep = np.arange(w * item)[None, :] < (np.asarray(counts) * item)[:, None]
         return cls.of(flat[keep], np.asarray(counts, dtype=np.int64) * item)
 
@@ -474,36 +476,65 @@ class Ragged:
 def _varints(values: np.ndarray) -> Ragged:
     """The base-128 varints of (N,) values (uint64 bit patterns: negative int64 as two's
     complement, as :func:`varint`)."""
-    v = np.asarray(values).astype(np.int64).view(np.uint64)
-    n = v.shape[0]
-    size = np.ones(n, np.int64)
-    for k in range(1, 10):
-        size += v >= (np.uint64(1) << np.uint64(7 * k))
-    out = np.zeros((n, 10), np.uint8)
-    for k in range(10):
-        byte = (v >> np.uint64(7 * k)) & np.uint64(0x7F)
-        more = size > k + 1
-        out[:, k] = (byte | np.where(more, np.uint64(0x80), np.uint64(0))).astype(np.uint8)
-    keep = np.arange(10)[None, :] < size[:, None]
-    return Ragged.of(out[keep], size)
+    v = np.ascontiguousarray(np.asarray(values).astype(np.int64).view(np.uint64))
+    out = np.empty(10 * v.shape[0], np.uint8)
+    lengths = np.empty(v.shape[0], np.int64)
+    used = _put_varints(v, out, lengths)
+    return Ragged.of(out[:used], lengths)
+
+
+@numba.njit(cache=True, nogil=True)
+def put_varint(out, p, value):  # pragma: no cover (compiled)
+    """The varint of ``value`` (an unsigned or non-negative integer) at ``out[p]`` (uint8);
+    returns the position after it."""
+    v = np.uint64(value)
+    while v >= np.uint64(0x80):
+        out[p] = np.uint8((v & np.uint64(0x7F)) | np.uint64(0x80))
+        v = v >> np.uint64(7)
+        p += 1
+    out[p] = np.uint8(v)
+    return p + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _put_varints(values, out, lengths):  # pragma: no cover (compiled)
+    p = 0
+    for i in range(values.shape[0]):
+        q = put_varint(out, p, values[i])
+        lengths[i] = q - p
+        p = q
+    return p
 
 
 def concat(parts: list[Ragged]) -> Ragged:
     """String i of the result is the concatenation of string i of every part, in order."""
     n = parts[0].n
-    lengths = np.zeros(n, np.int64)
-    for p in parts:
-        lengths += p.lengths
-    out = Ragged.of(np.empty(int(lengths.sum()), np.uint8), lengths)
-    pos = out.offsets[:-1].copy()
-    for p in parts:
-        size = p.lengths
-        total = int(size.sum())
-        if total:
-            idx = np.repeat(pos - p.offsets[:-1], size) + np.arange(total)
-            out.data[idx] = p.data[p.offsets[0] : p.offsets[0] + total]
-        pos += size
+    src = np.concatenate([p.data[p.offsets[0] : p.offsets[-1]] for p in parts])
+    starts = np.empty((len(parts), n), np.int64)
+    lengths = np.empty((len(parts), n), np.int64)
+    base = 0
+    for k, p in enumerate(parts):
+        starts[k] = p.offsets[:-1] - p.offsets[0] + base
+        lengths[k] = p.lengths
+        base += int(p.offsets[-1] - p.offsets[0])
+    out = Ragged.of(np.empty(base, np.uint8), lengths.sum(axis=0))
+    _gather(src, starts, lengths, out.data)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _gather(src, starts, lengths, out):  # pragma: no cover (compiled)
+    """``out`` = for each string i, for each part k: ``src[starts[k, i]:][:lengths[k, i]]``.
+    Unsigned indices, so that numba adds no wraparound test and the copies vectorise: a
+    batch's RunInfo messages (2 000 runs, 37 parts) took 2.9-4.4 ms with a numpy fancy index
+    per part, 0.5-0.9 ms with this."""
+    d = np.uint64(0)
+    for i in range(starts.shape[1]):
+        for k in range(starts.shape[0]):
+            s = np.uint64(starts[k, i])
+            for q in range(np.uint64(lengths[k, i])):
+                out[d + q] = src[s + q]
+            d += np.uint64(lengths[k, i])
 
 
 def length_delimited(number: int, payload: Ragged) -> Ragged:
@@ -519,6 +550,8 @@ def encode_many(msg: MessageType, values: dict[str, object], n: int) -> Ragged:
     shared by all (or a list of str for a repeated string field), or per message: an (N,)
     array (of str for a string field), an (N, K) array for a repeated numeric field, or a
     :class:`Ragged` of the fields' payloads (the packed values' bytes, or a string's)."""
+    if n == 0:
+        return Ragged(np.zeros(0, np.uint8), np.zeros(1, np.int64))
     parts: list[Ragged] = []
     for name, kind, repeated, key in _plan(msg):
         try:
