@@ -217,15 +217,14 @@ BIN_CHUNK = 1024
 @numba.njit(inline="always")
 def hist_bin(a):
     """The histogram bin (0 … N_HIST − 1) of |T| = ``a`` >= 0: ``(bits of a) >> (52 −
-    HIST_BITS)`` less HIST_BASE, clipped, computed exactly through frexp (a = m 2^e, m in
-    [0.5, 1): the biased exponent is e + 1022 and the top mantissa bits floor((2m − 1) 2^b))."""
+    HIST_BITS)`` less HIST_BASE, clipped (NaN: 0). The bits come from a scalar ``view`` (an
+    LLVM bitcast, numba's own lowering): through frexp, a call into numba's helpers per
+    sample, the 4 000-run sweep's kernel with its legs took 0.61-0.67 s of CPU, 0.57-0.63 s
+    this way (and as much as frexp through integer arithmetic on a 2^32)."""
     if not a > 0.0:
         return 0
-    if a == math.inf:
-        return N_HIST - 1
-    m, e = math.frexp(a)
-    b = ((e + 1022) << HIST_BITS) + np.int64(math.floor((2.0 * m - 1.0) * (1 << HIST_BITS)))
-    return min(max(b - HIST_BASE, 0), N_HIST - 1)
+    b = np.int64(np.float64(a).view(np.uint64) >> np.uint64(52 - HIST_BITS)) - HIST_BASE
+    return min(max(b, 0), N_HIST - 1)
 
 
 def taylor_counts(a_max: float) -> tuple[int, int]:
