@@ -202,17 +202,11 @@ class PoseEncoder:
             self._out = np.empty(max(need, 2 * self._out.shape[0]), np.uint8)
         offsets = np.empty(times.shape[0] + 1, np.int64)
         rec = self._rec[:n]
+        x, y, h = (np.ascontiguousarray(v, dtype=np.float64) for v in (x_mm, y_mm, heading))
+        cuts = np.ascontiguousarray(cuts, dtype=np.int64)
+        frame = _FRAME_BYTES
         used = _pose_messages(
-            times,
-            np.ascontiguousarray(cuts, dtype=np.int64),
-            np.ascontiguousarray(x_mm, dtype=np.float64),
-            np.ascontiguousarray(y_mm, dtype=np.float64),
-            np.ascontiguousarray(heading, dtype=np.float64),
-            _FRAME_BYTES,
-            rec,
-            rec.view(np.uint8),
-            self._out,
-            offsets,
+            times, cuts, x, y, h, frame, rec, rec.view(np.uint8), self._out, offsets
         )
         return pb.Ragged(self._out[:used], offsets)
 
