@@ -22,9 +22,9 @@ from wpsim.kernel import fmath
 
 def wrap_angle(a: F64) -> F64:
     """Angles wrapped to [−π, π), rad (exact arithmetic: the same bits on every CPU). The
-    remainder of a + π just below 2π, less π, can round to +π: that value becomes −π."""
-    w = (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
-    return np.where(w >= np.pi, w - 2 * np.pi, w)
+    remainder of a + π just below 2π, less π, can round to +π: that value becomes −π
+    (:func:`wpsim.kernel.fmath.wrap_angle`)."""
+    return fmath.wrap_angle(a)
 
 
 @dataclass(frozen=True, slots=True, eq=False)

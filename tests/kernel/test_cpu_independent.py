@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from wpsim import paths
 from wpsim.controllers import get
@@ -107,6 +109,30 @@ def test_fmath_gives_libm_bits() -> None:
     assert fmath.power(u, 1.0 / 21.0).tolist() == [math.pow(p, 1.0 / 21.0) for p in u]
     # shapes broadcast like numpy's
     assert fmath.arctan2(np.ones((2, 3)), 1.0).shape == (2, 3)
+
+
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=64))
+def test_wrap_angle_is_python_remainder_arithmetic(values: list[float]) -> None:
+    """fmath.wrap_angle (compiled) gives the bits of (a + π) % 2π − π in Python's float
+    arithmetic (numpy's ``%`` is the same), with the +π that rounding can give taken to −π."""
+    a = np.array(values, dtype=np.float64)
+    want = []
+    for v in values:
+        w = (v + math.pi) % (2 * math.pi) - math.pi if math.isfinite(v) else math.nan
+        want.append(w - 2 * math.pi if w >= math.pi else w)
+    got = fmath.wrap_angle(a)
+    assert [g if g == g else "nan" for g in got.tolist()] == [w if w == w else "nan" for w in want]
+    assert all(-math.pi <= g < math.pi for g in got.tolist() if g == g)
+
+
+def test_wrap_angle_at_the_edges() -> None:
+    k = np.arange(-1000, 1001, dtype=np.float64) * np.pi
+    edges = np.concatenate([k, np.nextafter(k, np.inf), np.nextafter(k, -np.inf), [0.0, -0.0]])
+    with np.errstate(invalid="ignore"):
+        w = (edges + np.pi) % (2 * np.pi) - np.pi
+        want = np.where(w >= np.pi, w - 2 * np.pi, w)
+    assert fmath.wrap_angle(edges).view(np.uint64).tolist() == want.view(np.uint64).tolist()
+    assert fmath.wrap_angle(3.5).shape == ()
 
 
 #: numpy's calls into BLAS, whose kernels (and so the order of their sums) OpenBLAS picks by
