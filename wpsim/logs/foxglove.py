@@ -189,8 +189,8 @@ class PoseEncoder:
     ) -> pb.Ragged:
         """Several messages at once, in one buffer (valid until the next call): message j
         holds the poses ``cuts[j]:cuts[j + 1]`` of the (R,) arrays, at log time ``t_ns[j]``
-        (one compiled pass for all of them: measured in a ``--trace none`` sweep, 16 µs a
-        run on the log's thread with numpy and a bytes object per message, 4 µs with this)."""
+        (one compiled pass for all of them: measured in a ``--trace none`` sweep, 16-18 µs a
+        run on the log's thread with numpy and a bytes object per message, 6.4 µs with this)."""
         n = x_mm.shape[0]
         if n > self._rec.shape[0]:
             self._rec = _pose_template(n)
