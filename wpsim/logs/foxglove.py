@@ -119,18 +119,6 @@ def _pose_template(n: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _copy(src, lo, n, out, p):  # pragma: no cover (compiled)
-    """``src[lo:lo + n]`` into ``out`` at ``p``; returns ``p + n``. Unsigned indices, so that
-    numba adds no wraparound test and LLVM vectorises the loop: 0.35 ns per pose's 42 bytes,
-    against 18 with int64 indices and 11 for a slice assignment (numba 0.68)."""
-    s = np.uint64(lo)
-    d = np.uint64(p)
-    for k in range(np.uint64(n)):
-        out[d + k] = src[s + k]
-    return p + n
-
-
-@numba.njit(cache=True, nogil=True)
 def _pose_messages(  # pragma: no cover (compiled)
     t_ns, cuts, x_mm, y_mm, heading, frame, rec, rec_bytes, out, offsets
 ):
@@ -161,8 +149,8 @@ def _pose_messages(  # pragma: no cover (compiled)
         out[p] = np.uint8((2 << 3) | pb.WIRE_LEN)  # PosesInFrame.frame_id = 2
         out[p + 1] = np.uint8(frame.shape[0])
         p += 2
-        p = _copy(frame, 0, frame.shape[0], out, p)
-        p = _copy(rec_bytes, cuts[j] * size, (cuts[j + 1] - cuts[j]) * size, out, p)
+        p = pb.copy_bytes(frame, 0, frame.shape[0], out, p)
+        p = pb.copy_bytes(rec_bytes, cuts[j] * size, (cuts[j + 1] - cuts[j]) * size, out, p)
     offsets[t_ns.shape[0]] = p
     return p
 

@@ -63,6 +63,8 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from wpsim.logs import protobuf as pb
+
 MAGIC = b"\x89MCAP0\r\n"
 _REC = struct.Struct("<BQ")  # opcode, record length
 _MSG = struct.Struct("<BQHIQQ")  # Message: opcode, length, channel, sequence, log/publish time
@@ -81,10 +83,6 @@ CHUNK_SIZE = 8 << 20
 #: 0.8x the compression speed of -1 (measured on the main job's random sweep log, 275 MB of
 #: chunks, CPU time on the project's 2-core VM).
 ZSTD_LEVEL = -7
-#: Mean message size, bytes, from which :meth:`McapWriter.add_messages` copies each message
-#: with a slice instead of masking all bodies in at once: for 263 messages of ~10 kB (a tick's
-#: poses of 256 robots) 0.19 ms against 0.72 ms; for small ones the mask is the faster.
-_SLICED_BYTES = 1024
 #: Threads compressing chunks (file writes stay on one thread, in order).
 COMPRESS_THREADS = 2
 
@@ -550,22 +548,12 @@ class McapWriter:
             head["seq"] = np.arange(seq0, seq0 + k)
             head["log"] = times[pos:end]
             head["pub"] = times[pos:end]
-            body = data[offsets[pos] : offsets[end]]
-            out = np.empty(int(sizes[pos:end].sum()), np.uint8)
+            # header i then body i, for each message: one compiled gather (pb.concat); 263
+            # pose messages of ~10 kB took 0.23 ms with a slice each, 2 000 of 200 bytes 0.34
+            # ms with a byte mask, against 0.14 and 0.06 ms this way
+            heads = pb.Ragged.of(head.view(np.uint8), np.full(k, MESSAGE_HEADER_SIZE, np.int64))
+            out = pb.concat([heads, pb.Ragged(data, offsets[pos : end + 1])]).data
             starts = np.concatenate([[0], np.cumsum(sizes[pos:end])[:-1]])
-            if body.shape[0] >= _SLICED_BYTES * k:  # large messages (a tick's poses): a slice each
-                heads = head.view(np.uint8).reshape(k, MESSAGE_HEADER_SIZE)
-                at = (starts + MESSAGE_HEADER_SIZE).tolist()
-                cut = (offsets[pos : end + 1] - offsets[pos]).tolist()
-                for i, s in enumerate(starts.tolist()):
-                    out[s : at[i]] = heads[i]
-                    out[at[i] : at[i] + cut[i + 1] - cut[i]] = body[cut[i] : cut[i + 1]]
-            else:  # many small ones (runs, metrics): headers scattered, then the bodies masked in
-                hidx = (starts[:, None] + np.arange(MESSAGE_HEADER_SIZE)[None, :]).reshape(-1)
-                out[hidx] = head.view(np.uint8)
-                mask = np.ones(out.shape[0], bool)
-                mask[hidx] = False
-                out[mask] = body
             entries = np.stack([times[pos:end], chunk.size + starts], axis=1).astype(np.uint64)
             chunk.index.setdefault(channel_id, []).append(entries)
             chunk.parts.append(memoryview(out))

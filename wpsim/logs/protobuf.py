@@ -523,18 +523,26 @@ def concat(parts: list[Ragged]) -> Ragged:
 
 
 @numba.njit(cache=True, nogil=True)
+def copy_bytes(src, lo, n, out, p):  # pragma: no cover (compiled)
+    """``src[lo:lo + n]`` into ``out`` at ``p`` (uint8 arrays); returns ``p + n``. Unsigned
+    indices, so that numba adds no wraparound test and LLVM vectorises the loop: 0.35 ns for
+    42 bytes, against 18 with int64 indices and 11 for a slice assignment (numba 0.68)."""
+    s = np.uint64(lo)
+    d = np.uint64(p)
+    for k in range(np.uint64(n)):
+        out[d + k] = src[s + k]
+    return p + n
+
+
+@numba.njit(cache=True, nogil=True)
 def _gather(src, starts, lengths, out):  # pragma: no cover (compiled)
     """``out`` = for each string i, for each part k: ``src[starts[k, i]:][:lengths[k, i]]``.
-    Unsigned indices, so that numba adds no wraparound test and the copies vectorise: a
-    batch's RunInfo messages (2 000 runs, 37 parts) took 2.9-4.4 ms with a numpy fancy index
+    A batch's RunInfo messages (2 000 runs, 37 parts) took 2.9-4.4 ms with a numpy fancy index
     per part, 0.5-0.9 ms with this."""
-    d = np.uint64(0)
+    d = 0
     for i in range(starts.shape[1]):
         for k in range(starts.shape[0]):
-            s = np.uint64(starts[k, i])
-            for q in range(np.uint64(lengths[k, i])):
-                out[d + q] = src[s + q]
-            d += np.uint64(lengths[k, i])
+            d = copy_bytes(src, starts[k, i], lengths[k, i], out, d)
 
 
 def length_delimited(number: int, payload: Ragged) -> Ragged:
