@@ -293,6 +293,36 @@ def test_local_workers_are_pinned_to_a_core_each() -> None:
     assert set(cores) <= os.sched_getaffinity(0)
 
 
+def test_local_clusters_run_quiet() -> None:
+    """wpsim's LocalClusters run without Dask's 10 ms profiler in the worker processes and
+    with the slower health checks of :data:`wpsim.distributed.QUIET_CLUSTER` in the scheduler
+    and the workers (what a sweep's CPU per run measured); the settings reach the spawned
+    worker processes, not only this one."""
+    from distributed import Client
+
+    from wpsim.distributed import local_cluster
+
+    def periodic(dask_worker) -> dict[str, float]:  # type: ignore[no-untyped-def]
+        return {k: pc.callback_time for k, pc in dask_worker.periodic_callbacks.items()}
+
+    cluster = local_cluster(1)
+    try:
+        with Client(cluster, set_as_default=False) as client:
+            seen = list(client.run(periodic).values())
+        scheduler = {k: pc.callback_time for k, pc in cluster.scheduler.periodic_callbacks.items()}
+    finally:
+        cluster.close()
+    assert len(seen) == 1
+    (worker,) = seen
+    assert "profile" not in worker, worker
+    assert "profile-cycle" not in worker, worker
+    assert worker["monitor"] >= 2000, worker
+    assert worker["memory_monitor"] >= 1000, worker
+    assert worker["tick"] >= 1000, worker
+    assert scheduler["tick"] >= 1000, scheduler
+    assert scheduler["monitor"] >= 2000, scheduler
+
+
 # --------------------------------------------------------------------------- faults
 
 

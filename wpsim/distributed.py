@@ -238,18 +238,37 @@ def open_client(
 #: VM): every trace buffer went back to the OS and came back zeroed.
 WORKER_ENVIRON = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
 
+#: Dask settings of wpsim's own LocalClusters that keep the scheduler, the nannies and the
+#: workers from waking up every few milliseconds while the workers simulate: no statistical
+#: profiler (a sample of every thread's stack each 10 ms; the dashboard's Profile page stays
+#: empty, ``python -m bench.profile_sweep`` or py-spy profile a sweep instead), the event
+#: loop's health check each second instead of each 20 ms, the memory limits checked each second
+#: instead of each 100 ms, the dashboard's system plots each 2 s instead of 0.5 s. Measured on
+#: the 2-core VM (Zen 5): an idle 2-worker cluster used 7-8 % of a core with Dask's defaults
+#: (the client's process 2.4-3.4 %, each worker 1.9-2.9 %) and 0.8-0.9 % with these; the
+#: 2-worker sweep of ``bench/bench_distributed.py`` took 4.57 s against 4.79 s (medians of 8,
+#: alternating clusters), 0.81 against 0.83 ms of worker CPU per run. A cluster given by
+#: address (``scheduler``) keeps its own settings.
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+
 
 def local_cluster(n_workers: int, *, processes: bool = True, threads_per_worker: int = 1) -> Any:
     """A :class:`distributed.LocalCluster` as wpsim runs it: ``n_workers`` workers of
     ``threads_per_worker`` threads (processes, or threads of this one), the dashboard on a free
     port, Dask's logs silent, :data:`WORKER_ENVIRON`, :data:`ALLOWED_FAILURES`, and worker
     processes pinned to a core each when there are as many of them as cores
-    (:func:`pin_workers`)."""
+    (:func:`pin_workers`), and Dask's periodic work slowed (:data:`QUIET_CLUSTER`)."""
     import dask
     from distributed import LocalCluster
 
     _quiet_dask()
     settings = {
+        **QUIET_CLUSTER,
         "distributed.nanny.pre-spawn-environ": dict(WORKER_ENVIRON),
         "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
     }
