@@ -376,7 +376,7 @@ class McapWriter:
             return records.tobytes(), crc, ""
         return data, crc, "zstd"
 
-    def _write_chunk(self, chunk: _Chunk, future: Future) -> None:
+    def _write_chunk(self, chunk: _Chunk, future: Future, durable: bool) -> None:
         data, crc, kind = future.result()
         pieces = [data]
         compressed = len(data)
@@ -407,7 +407,8 @@ class McapWriter:
                 uncompressed_size=chunk.size,
             )
         )
-        self._file.flush()
+        if durable:
+            self._file.flush()
         self._bytes_written = self._pos
 
     # -- caller side
@@ -572,12 +573,23 @@ class McapWriter:
             self._t_max = max(self._t_max, int(times[end - 1]))
             pos = end
 
-    def close_chunk(self) -> None:
-        """Hand the current chunk to the worker (compressed and written in the background)."""
+    def close_chunk(self, durable: bool = True) -> None:
+        """Hand the current chunk to the worker (compressed and written in the background).
+
+        ``durable``: once written, the chunk and everything before it are handed to the OS
+        (:meth:`AppendFile.flush`), so they survive the death of this process. With False the
+        chunk's last partial 4 KiB block stays staged until the next durable chunk (or until
+        1 MiB more is staged): for chunks that no reader needs on their own before a later
+        one is written (a sweep's trace and poses, before the metrics that complete its runs).
+        Each flush makes the next direct write of that block go through the page cache: a
+        flush per 90 kB chunk costs 95 µs of the writer's CPU against 12 µs staged
+        (``AppendFile``, 3 000 chunks, the 2-core VM).
+        """
         if self._chunk.count:
             chunk, self._chunk = self._chunk, _Chunk()
             self._check()
-            self._submit(self._write_chunk, chunk, self._pool.submit(self._compress, chunk))
+            future = self._pool.submit(self._compress, chunk)
+            self._submit(self._write_chunk, chunk, future, durable)
 
     def flush(self) -> None:
         """Close the current chunk and wait until everything so far is written to the OS."""

@@ -3,8 +3,10 @@
 :class:`SweepLog` is a thin context manager over :class:`~wpsim.logs.mcapio.McapWriter`:
 
 - the file is written as ``<path>.partial`` and renamed to ``<path>`` once it is complete (summary
-  and footer written, fsynced). A sweep that dies leaves ``<path>.partial``: every chunk written
-  before the end is intact and ``wpsim aggregate --recover`` reads it;
+  and footer written, fsynced). A sweep that dies leaves ``<path>.partial``: every chunk up to
+  the last metrics written is intact (a batch's runs and metrics are durable chunks, its trace,
+  poses and legs are handed to the OS with the metrics after them: every complete run is in it)
+  and ``wpsim aggregate --recover`` reads it;
 - :meth:`SweepLog.begin_batch` logs a batch's runs (``/wpsim/run``) and the Foxglove reference
   lines, and returns a :class:`BatchSink`, the :class:`wpsim.sim.TraceSink` to pass to
   :func:`wpsim.sim.simulate` (with ``on_complete=sink.complete``); :meth:`SweepLog.end_batch`
@@ -739,8 +741,8 @@ class SweepLog:
     def _play_op(self, sink: BatchSink, op: tuple) -> None:
         kind = op[0]
         w = self._writer
-        if kind == "close":
-            w.close_chunk()
+        if kind == "close":  # trace, poses, legs: made durable by the metrics after them
+            w.close_chunk(durable=False)
         elif kind == "trace":
             _, tick, data, columns = op
             self._columns.update(columns)
