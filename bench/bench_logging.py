@@ -26,12 +26,13 @@ assert: speed depends on the machine and its load):
   encoder against the protobuf package's classes; ``test_chunk_crc``: CRC-32 against zstd.
 - ``test_sweep_share_of_simulator`` (issue 23): 4 000 random sharp-turn polylines with the new
   law, swept with ``--trace none --pose-rate 0``, ``--trace none`` (10 Hz poses) and the full
-  trace, each sweep's robot-steps/s as a share of :func:`wpsim.sim.simulate`'s on the same runs
-  in the same session (``share_<mode>``; targets ≥ 0.5 with ``--trace none`` and ≥ 0.25 with
-  the full trace, judged from the history, never asserted), and the microseconds per run
-  outside the simulator (``us_per_run_outside_<mode>``). The simulator is also timed with the
-  per-leg sums and |T| bins that a logged sweep's kernel computes (``legs_cost``: what they
-  add; ``share_<mode>_of_legs``: the sweep against that, the share its log's work leaves).
+  trace, each sweep's robot-steps/s as a share of :func:`wpsim.sim.simulate`'s on the same runs,
+  timed in each round just before the sweeps (``share_<mode>``; targets ≥ 0.5 with ``--trace
+  none`` and ≥ 0.25 with the full trace, judged from the history, never asserted), and the
+  microseconds per run outside the simulator (``us_per_run_outside_<mode>``). The simulator is
+  also timed with the per-leg sums and |T| bins that a logged sweep's kernel computes
+  (``legs_cost``: what they add; ``share_<mode>_of_legs``: the sweep against that, the share its
+  log's work leaves).
 - ``test_mcap_package_writer``, ``test_mcap_package_reader``: the ``mcap`` package's writer and
   reader against wpsim's on the same records, ``package_time_ratio`` (the package's time over
   wpsim's; :mod:`wpsim.logs.mcapio` keeps its own code where it is above ~1.1).
@@ -561,30 +562,42 @@ def test_sweep_share_of_simulator(benchmark, tmp_path: Path, size: int | None) -
         t_max=None if timed else 8.0,
     )
     rounds = 2 if timed else 1
-    alone = min((simulate_alone(cfg) for _ in range(rounds)), key=lambda r: r[1])
     info = benchmark.extra_info
     info["runs"] = cfg.n_runs
+    info["load_before"] = os.getloadavg()[0]
+    # Each round times the simulator alone (and, timed, with the per-leg sums a log needs: the
+    # fastest any logged sweep can go here, so share_<mode>_of_legs is what the log's own work
+    # leaves of it, and legs_cost what the per-leg sums add to the simulation; untimed, it would
+    # compile a kernel specialisation that nothing else in the suite uses, ~6 s), then each
+    # sweep: the reference and the sweeps are measured side by side in time, so the machine's
+    # drift over the benchmark moves both. Each figure is the fastest of its rounds.
+    alones: list[tuple[int, float, int]] = []
+    legs_runs: list[tuple[int, float, int]] = []
+    swept: dict[str, list] = {label: [] for label, _, _ in SHARE_MODES}
+    modes = {
+        label: dataclasses.replace(cfg, trace=trace, pose_rate=pose_rate)
+        for label, trace, pose_rate in SHARE_MODES
+    }
+    for i in range(rounds):
+        alones.append(simulate_alone(cfg))
+        if timed:
+            legs_runs.append(simulate_alone(cfg, legs=True))
+        for label, mode in modes.items():
+            swept[label].append(run_sweep(mode, tmp_path / f"{label}{i}.mcap"))
+            if i:
+                os.remove(swept[label][-2].path)
+    alone = min(alones, key=lambda r: r[1])
     info["robot_steps"] = alone[0]
     info["robot_steps_per_s_simulate"] = alone[0] / alone[1]
-    # the simulator with the per-leg sums a log needs: the fastest any logged sweep can go
-    # here, so share_<mode>_of_legs is what the log's own work (Python, encoding, zstd, writes)
-    # leaves of it, and legs_cost what the per-leg sums add to the simulation (timed runs only:
-    # untimed, it would compile a kernel specialisation that nothing else in the suite uses, ~6 s)
     with_legs = None
-    if timed:
-        with_legs = min((simulate_alone(cfg, legs=True) for _ in range(rounds)), key=lambda r: r[1])
+    if legs_runs:
+        with_legs = min(legs_runs, key=lambda r: r[1])
         assert (with_legs[0], with_legs[2]) == (alone[0], alone[2])
         info["robot_steps_per_s_simulate_legs"] = with_legs[0] / with_legs[1]
         info["legs_cost"] = with_legs[1] / alone[1] - 1.0
-    info["load_before"] = os.getloadavg()[0]
     last: list = []
-    for label, trace, pose_rate in SHARE_MODES:
-        mode = dataclasses.replace(cfg, trace=trace, pose_rate=pose_rate)
-        results = []
-        for i in range(rounds):
-            results.append(run_sweep(mode, tmp_path / f"{label}{i}.mcap"))
-            if i:
-                os.remove(results[-2].path)
+    for label, mode in modes.items():
+        results = swept[label]
         result = min(results, key=lambda r: r.seconds)
         # the result: the same runs, steps and arrivals as the simulator alone, a complete log
         assert (result.runs, result.robot_steps, result.arrived) == (
