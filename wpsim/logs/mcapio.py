@@ -83,6 +83,13 @@ CHUNK_SIZE = 8 << 20
 #: 0.8x the compression speed of -1 (measured on the main job's random sweep log, 275 MB of
 #: chunks, CPU time on the project's 2-core VM).
 ZSTD_LEVEL = -7
+#: zstd's match-finder tables at the fast (negative) levels: a hash table of 2^12 entries
+#: (16 KiB: in the core's L1/L2 caches) and a 256 KiB window, instead of 2^13 and 512 KiB. On
+#: a sweep's chunks (300 random sharp-turn polylines × 6 controllers, thread CPU, median of 7,
+#: the 2-core VM): the full trace's 11 % faster to compress for 0.6 % more bytes, ``--trace
+#: none``'s 6 % faster for 1.5 % more. Levels from 1 up keep zstd's own tables.
+FAST_HASH_LOG = 12
+FAST_WINDOW_LOG = 18
 #: Threads compressing chunks (file writes stay on one thread, in order).
 COMPRESS_THREADS = 2
 
@@ -280,6 +287,21 @@ def _message_index(channel_id: int, entries: list[tuple[int, int] | np.ndarray])
     return _REC.pack(Opcode.MESSAGE_INDEX, len(body)) + body
 
 
+def _compression_params(level: int) -> zstandard.ZstdCompressionParameters:
+    """zstd's parameters at ``level``, with the smaller tables of :data:`FAST_HASH_LOG` and
+    :data:`FAST_WINDOW_LOG` at the fast levels; frames with a checksum and their content size."""
+    params = zstandard.ZstdCompressionParameters.from_level(level)
+    extra = {}
+    if level < 0:
+        extra = {
+            "hash_log": min(params.hash_log, FAST_HASH_LOG),
+            "window_log": min(params.window_log, FAST_WINDOW_LOG),
+        }
+    return zstandard.ZstdCompressionParameters.from_level(
+        level, write_checksum=True, write_content_size=True, **extra
+    )
+
+
 class McapWriter:
     """A chunked, zstd-compressed MCAP writer whose compression and I/O run on worker threads.
 
@@ -366,9 +388,7 @@ class McapWriter:
         chunk.parts.clear()
         cctx = getattr(self._compressors, "cctx", None)
         if cctx is None:
-            cctx = zstandard.ZstdCompressor(
-                level=self._level, write_checksum=True, write_content_size=True
-            )
+            cctx = zstandard.ZstdCompressor(compression_params=_compression_params(self._level))
             self._compressors.cctx = cctx
         crc = zlib.crc32(records)
         data = cctx.compress(records)
