@@ -573,8 +573,9 @@ class McapWriter:
             # pose messages of ~10 kB took 0.23 ms with a slice each, 2 000 of 200 bytes 0.34
             # ms with a byte mask, against 0.14 and 0.06 ms this way
             heads = pb.Ragged.of(head.view(np.uint8), np.full(k, MESSAGE_HEADER_SIZE, np.int64))
-            out = pb.concat([heads, pb.Ragged(data, offsets[pos : end + 1])]).data
-            starts = np.concatenate([[0], np.cumsum(sizes[pos:end])[:-1]])
+            records = pb.concat([heads, pb.Ragged(data, offsets[pos : end + 1])])
+            out = records.data
+            starts = records.offsets[:-1]  # where each record starts in ``out``
             entries = np.stack([times[pos:end], chunk.size + starts], axis=1).astype(np.uint64)
             chunk.index.setdefault(channel_id, []).append(entries)
             chunk.parts.append(memoryview(out))
