@@ -335,11 +335,13 @@ _SCRATCH = threading.local()
 
 
 def _varint_buffer(size: int) -> np.ndarray:
-    """This thread's scratch buffer for :func:`encode_legs`' varints, at least ``size`` bytes
-    (kept: a fresh one per message would cost a page fault per 4 KiB)."""
+    """This thread's scratch buffer for :func:`encode_legs`' varints, at least ``size`` bytes,
+    grown by half again and kept, as :func:`wpsim.legs._buffers` (a fresh one per message would
+    cost a page fault per 4 KiB; grown to each new largest message, it was made 10 times in a
+    4 000-run sweep, up to 3.7 MB)."""
     held = getattr(_SCRATCH, "varints", None)
     if held is None or held.shape[0] < size:
-        held = np.empty(max(size, 1 << 16), np.uint8)
+        held = np.empty(max(size + size // 2, 1 << 16), np.uint8)
         _SCRATCH.varints = held
     return held
 
